@@ -1,0 +1,58 @@
+"""`atd3-sumo` command line: thin commands over the Python API.
+
+Each command group lives in its own module with a ``register(subparsers)`` function that
+adds its sub-commands and sets ``func`` (args -> exit code) on each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from atd3_sumo import __version__
+
+# Command groups, imported when the parser is built.
+COMMAND_MODULES = (
+    "atd3_sumo.cli.data_cmd",
+    "atd3_sumo.cli.learn_cmd",
+    "atd3_sumo.cli.benchmark_cmd",
+    "atd3_sumo.cli.sumo_cmd",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser, one sub-command per registered command."""
+    parser = argparse.ArgumentParser(
+        prog="atd3-sumo",
+        description="Learn car-following drivers from NGSIM (ATD3) and drive SUMO with them.",
+    )
+    parser.add_argument("--version", action="version", version=f"atd3-sumo {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:  # command group not built yet
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        print(f"atd3-sumo {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

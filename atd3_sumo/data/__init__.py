@@ -1,0 +1,1 @@
+"""NGSIM ingestion: loaders -> canonical SI tables -> fixed-length episodes -> cache."""

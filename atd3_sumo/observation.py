@@ -1,0 +1,79 @@
+"""The one place that turns vehicle quantities into model inputs.
+
+Training (replay environments) and deployment (the SUMO controller) both build their
+inputs here, so they can never disagree about units, gap definition, feature order,
+window order or normalisation.
+
+- observation obs_t = (V_F [m/s], ΔV = V_L - V_F [m/s], ΔS = bumper-to-bumper gap [m]);
+- state s_t = the last T observations, oldest first: shape (..., T, 3), s_t[..., -1, :] = obs_t.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+FEATURES = ("speed_mps", "dv_mps", "gap_m")
+"""Observation features, in order: follower speed, leader minus follower speed, net gap."""
+N_FEATURES = len(FEATURES)
+HISTORY_STEPS = 10
+"""T: observations in a state (1 s reaction time at 0.1 s steps)."""
+
+
+def make_observation(speed_mps, leader_speed_mps, gap_m) -> np.ndarray:
+    """Stack (V_F, V_L - V_F, ΔS) into observations of shape (..., 3), float32."""
+    speed = np.asarray(speed_mps, dtype=np.float64)
+    obs = np.stack(
+        [speed, np.asarray(leader_speed_mps, dtype=np.float64) - speed, np.asarray(gap_m)],
+        axis=-1,
+    )
+    return obs.astype(np.float32)
+
+
+@dataclass(frozen=True)
+class ObsNormalizer:
+    """Per-feature affine normalisation z = (obs - mean) / std, carried by every policy file."""
+
+    mean: tuple[float, float, float]
+    """Feature means in SI units (m/s, m/s, m)."""
+    std: tuple[float, float, float]
+    """Feature standard deviations in SI units, all > 0."""
+
+    @classmethod
+    def fit(cls, observations: np.ndarray) -> ObsNormalizer:
+        """Fit to observations of shape (..., 3)."""
+        flat = np.asarray(observations, dtype=np.float64).reshape(-1, N_FEATURES)
+        std = np.maximum(flat.std(axis=0), 1e-3)
+        return cls(tuple(float(m) for m in flat.mean(axis=0)), tuple(float(s) for s in std))
+
+    @classmethod
+    def identity(cls) -> ObsNormalizer:
+        """No normalisation."""
+        return cls((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+
+    def __call__(self, observations: np.ndarray) -> np.ndarray:
+        """Normalise observations of shape (..., 3); returns float32."""
+        mean = np.asarray(self.mean, dtype=np.float32)
+        std = np.asarray(self.std, dtype=np.float32)
+        return ((np.asarray(observations, dtype=np.float32) - mean) / std).astype(np.float32)
+
+    def to_dict(self) -> dict:
+        """JSON-able form, with the feature names and units."""
+        return {"features": list(FEATURES), "mean": list(self.mean), "std": list(self.std)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ObsNormalizer:
+        """Inverse of :meth:`to_dict`; refuses a different feature layout."""
+        if list(d.get("features", [])) != list(FEATURES):
+            raise ValueError(f"normaliser features {d.get('features')} differ from {FEATURES}")
+        return cls(tuple(map(float, d["mean"])), tuple(map(float, d["std"])))
+
+
+def sliding_states(observations: np.ndarray, history: int = HISTORY_STEPS) -> np.ndarray:
+    """All states of a sequence: (..., L, 3) -> (..., L - history + 1, history, 3), oldest first.
+
+    State k holds observations k .. k + history - 1 (a view; copy before writing).
+    """
+    windows = np.lib.stride_tricks.sliding_window_view(observations, history, axis=-2)
+    return np.swapaxes(windows, -1, -2)

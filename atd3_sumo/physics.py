@@ -1,0 +1,111 @@
+"""Car-following physics as pure, vectorised numpy functions (SI units throughout).
+
+The kinematic point-mass update is the paper's Eq. (1); the reward is the negative
+log relative speed error (Eq. 15, sign chosen so that it is maximised); RMSPE is Eq. (16).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SPEED_FLOOR_MPS = 1.0
+"""Denominator floor for relative speed errors: NGSIM has stand-still samples (V_obs = 0)."""
+REWARD_EPS = 1e-8
+"""Inside the log of the reward, so that an exact match gives a finite reward (18.4)."""
+
+
+def kinematic_step(
+    speed_mps: np.ndarray,
+    gap_m: np.ndarray,
+    dv_mps: np.ndarray,
+    leader_speed_next_mps: np.ndarray,
+    accel_mps2: np.ndarray,
+    dt_s: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step of the point-mass model (paper Eq. 1).
+
+    V_F' = max(V_F + a dt, 0)  (a stopped car does not reverse);
+    ΔV' = V_L' - V_F';  ΔS' = ΔS + (ΔV + ΔV')/2 · dt  (trapezoid, as SUMO's ballistic update).
+    Returns (speed', gap', dv') in m/s, m, m/s.
+    """
+    speed_next = np.maximum(speed_mps + accel_mps2 * dt_s, 0.0)
+    dv_next = leader_speed_next_mps - speed_next
+    gap_next = gap_m + 0.5 * (dv_mps + dv_next) * dt_s
+    return speed_next, gap_next, dv_next
+
+
+def speed_reward(sim_speed_mps: np.ndarray, obs_speed_mps: np.ndarray) -> np.ndarray:
+    """Reward r = -log(|V_sim - V_obs| / max(V_obs, floor) + eps); higher is better."""
+    rel = np.abs(sim_speed_mps - obs_speed_mps) / np.maximum(obs_speed_mps, SPEED_FLOOR_MPS)
+    return -np.log(rel + REWARD_EPS)
+
+
+def rmspe(sim_speed_mps: np.ndarray, obs_speed_mps: np.ndarray) -> float:
+    """Pooled root mean square percentage error of speed, as a fraction (0.0755 = 7.55 %)."""
+    sim = np.asarray(sim_speed_mps, dtype=float)
+    obs = np.asarray(obs_speed_mps, dtype=float)
+    den = float(np.sum(obs**2))
+    if den <= 0.0:
+        raise ValueError("RMSPE is undefined when every observed speed is zero")
+    return float(np.sqrt(np.sum((sim - obs) ** 2) / den))
+
+
+def observed_accel(speed_mps: np.ndarray, dt_s: float) -> np.ndarray:
+    """Forward-difference acceleration a(t) = (V(t+1) - V(t)) / dt along the last axis.
+
+    The result has one element fewer than the input; replaying it through
+    :func:`kinematic_step` reproduces the observed speeds exactly.
+    """
+    return np.diff(speed_mps, axis=-1) / dt_s
+
+
+@dataclass(frozen=True)
+class IDMParams:
+    """Intelligent Driver Model parameters (Treiber, Hennecke & Helbing 2000)."""
+
+    desired_speed_mps: float = 33.3
+    """v0: speed on a free road, m/s."""
+    time_headway_s: float = 1.5
+    """T: desired time gap to the leader, s."""
+    min_gap_m: float = 2.0
+    """s0: jam distance, bumper to bumper, m."""
+    max_accel_mps2: float = 1.0
+    """a: maximum acceleration, m/s²."""
+    comfort_decel_mps2: float = 1.5
+    """b: comfortable deceleration (positive), m/s²."""
+    delta: float = 4.0
+    """acceleration exponent, dimensionless."""
+
+    def as_array(self) -> np.ndarray:
+        """The six parameters in declaration order."""
+        return np.array(
+            [
+                self.desired_speed_mps,
+                self.time_headway_s,
+                self.min_gap_m,
+                self.max_accel_mps2,
+                self.comfort_decel_mps2,
+                self.delta,
+            ]
+        )
+
+
+def idm_accel(
+    speed_mps: np.ndarray, dv_mps: np.ndarray, gap_m: np.ndarray, params: IDMParams
+) -> np.ndarray:
+    """IDM acceleration, m/s². ``dv_mps`` is V_L - V_F (the paper's sign).
+
+    a = a_max [1 - (v/v0)^δ - (s*/s)^2],  s* = s0 + max(0, v T - v ΔV / (2 sqrt(a b))).
+    The gap is floored at 0.1 m so that a collision state gives a finite hard brake.
+    """
+    p = params
+    closing = -dv_mps  # V_F - V_L, positive when closing in
+    s_star = p.min_gap_m + np.maximum(
+        0.0,
+        speed_mps * p.time_headway_s
+        + speed_mps * closing / (2.0 * np.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2)),
+    )
+    free = (np.maximum(speed_mps, 0.0) / p.desired_speed_mps) ** p.delta
+    return p.max_accel_mps2 * (1.0 - free - (s_star / np.maximum(gap_m, 0.1)) ** 2)
