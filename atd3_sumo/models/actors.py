@@ -1,0 +1,121 @@
+"""Actor networks: states (B, T, 3), already normalised -> acceleration (B,) in m/s².
+
+Every actor returns ``(accel_mps2, attention)`` where attention is β of shape (B, T) for
+attention models and None otherwise. Architectures are built from an :class:`ActorSpec`
+through :data:`ARCHITECTURES`, so a policy file can rebuild any of them by name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from atd3_sumo.observation import HISTORY_STEPS, N_FEATURES
+
+
+@dataclass(frozen=True)
+class ActorSpec:
+    """Everything needed to rebuild an actor network (weights aside)."""
+
+    architecture: str = "attention"
+    """Key of :data:`ARCHITECTURES`: 'attention', 'mlp' or 'gru'."""
+    hidden_size: int = 100
+    """Width of the hidden layer / recurrent state."""
+    history_steps: int = HISTORY_STEPS
+    """Observations the actor reads, newest last (1 = current observation only)."""
+    accel_min_mps2: float = -7.5
+    """Strongest deceleration the actor can command (negative), m/s²."""
+    accel_max_mps2: float = 3.5
+    """Strongest acceleration the actor can command, m/s²."""
+
+    def __post_init__(self):
+        if self.architecture not in ARCHITECTURES:
+            raise ValueError(f"unknown architecture {self.architecture!r}; "
+                             f"known: {sorted(ARCHITECTURES)}")
+        if not self.accel_min_mps2 < 0 < self.accel_max_mps2:
+            raise ValueError("acceleration bounds must satisfy accel_min < 0 < accel_max")
+        if self.hidden_size < 1 or self.history_steps < 1:
+            raise ValueError("hidden_size and history_steps must be positive")
+
+
+def bounded_accel(u: torch.Tensor, accel_min_mps2: float, accel_max_mps2: float) -> torch.Tensor:
+    """Squash a pre-activation into [accel_min, accel_max] with tanh, keeping 0 at 0.
+
+    Braking and accelerating have different physical limits, so each sign has its scale.
+    """
+    z = torch.tanh(u)
+    return torch.where(z >= 0, z * accel_max_mps2, z * -accel_min_mps2)
+
+
+class AttentionActor(nn.Module):
+    """The ATD3 actor (paper Eqs. 10-14).
+
+    h_j = tanh(obs_j U + h_{j-1} W), h_0 = 0; score_j = W2 tanh(W1 [h_f; h_j]) with h_f the
+    final hidden state; β = softmax_j(score); c = Σ_j β_j h_j; a = tanh(c W_c) · bound.
+    """
+
+    def __init__(self, spec: ActorSpec):
+        super().__init__()
+        self.spec = spec
+        h = spec.hidden_size
+        self.encoder = nn.RNN(N_FEATURES, h, nonlinearity="tanh", batch_first=True)
+        self.w1 = nn.Linear(2 * h, h)
+        self.w2 = nn.Linear(h, 1, bias=False)
+        self.head = nn.Linear(h, 1)
+
+    def forward(self, states: torch.Tensor):
+        states = states[:, -self.spec.history_steps :]
+        hidden, _ = self.encoder(states)  # (B, T, H)
+        final = hidden[:, -1:].expand_as(hidden)
+        scores = self.w2(torch.tanh(self.w1(torch.cat([final, hidden], dim=-1)))).squeeze(-1)
+        beta = torch.softmax(scores, dim=-1)
+        context = torch.einsum("bt,bth->bh", beta, hidden)
+        accel = bounded_accel(self.head(context).squeeze(-1),
+                              self.spec.accel_min_mps2, self.spec.accel_max_mps2)
+        return accel, beta
+
+
+class MLPActor(nn.Module):
+    """One hidden layer over the flattened last ``history_steps`` observations (ANN, ANNRT)."""
+
+    def __init__(self, spec: ActorSpec):
+        super().__init__()
+        self.spec = spec
+        self.net = nn.Sequential(
+            nn.Linear(spec.history_steps * N_FEATURES, spec.hidden_size), nn.ReLU(),
+            nn.Linear(spec.hidden_size, 1),
+        )
+
+    def forward(self, states: torch.Tensor):
+        x = states[:, -self.spec.history_steps :].flatten(1)
+        u = self.net(x).squeeze(-1)
+        return bounded_accel(u, self.spec.accel_min_mps2, self.spec.accel_max_mps2), None
+
+
+class GRUActor(nn.Module):
+    """A GRU over the last ``history_steps`` observations, read out from its final state."""
+
+    def __init__(self, spec: ActorSpec):
+        super().__init__()
+        self.spec = spec
+        self.gru = nn.GRU(N_FEATURES, spec.hidden_size, batch_first=True)
+        self.head = nn.Linear(spec.hidden_size, 1)
+
+    def forward(self, states: torch.Tensor):
+        _, h = self.gru(states[:, -self.spec.history_steps :])
+        u = self.head(h[-1]).squeeze(-1)
+        return bounded_accel(u, self.spec.accel_min_mps2, self.spec.accel_max_mps2), None
+
+
+ARCHITECTURES: dict[str, type[nn.Module]] = {
+    "attention": AttentionActor,
+    "mlp": MLPActor,
+    "gru": GRUActor,
+}
+
+
+def build_actor(spec: ActorSpec) -> nn.Module:
+    """A freshly initialised actor of the given spec."""
+    return ARCHITECTURES[spec.architecture](spec)
