@@ -6,6 +6,7 @@ same episode; step spacing is ``dt_s``. The gap is bumper to bumper.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -74,6 +75,14 @@ class EpisodeSet:
 
     def __len__(self) -> int:
         return int(np.shape(self.speed_mps)[0])
+
+    def digest(self) -> str:
+        """SHA-256 of the per-step arrays and episode ids: names exactly this data."""
+        h = hashlib.sha256()
+        for name in (*STEP_ARRAYS, "episode_id"):
+            h.update(np.ascontiguousarray(getattr(self, name)).astype(str if name == "episode_id"
+                                                                       else np.float64).tobytes())
+        return h.hexdigest()
 
     def subset(self, index) -> EpisodeSet:
         """Episodes selected by an index array or boolean mask."""
