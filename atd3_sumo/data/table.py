@@ -1,0 +1,277 @@
+"""The canonical SI pair table and the one validation routine that every loader ends with.
+
+A pair table has one row per 0.1 s step of a follower behind one leader (columns in
+:data:`PAIR_COLUMNS`). Loaders convert their source's units to SI exactly once, fill the
+table and hand it to :func:`validate_pairs`, which either returns a table that is safe to
+cut into episodes or names the file and row of the problem. Nothing is repaired silently:
+every split or rejection is recorded in an :class:`IngestReport`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from atd3_sumo.data.config import LoadConfig
+
+PAIR_COLUMNS = {
+    "driver_id": "follower identity 'site:period:vehicle', the unit of the split",
+    "source": "source layout, e.g. 'i80_reconstructed'",
+    "site": "road, e.g. 'I-80'",
+    "pair_id": "one continuous follower-leader segment (unique over all sources)",
+    "leader_id": "leader vehicle id as the source names it ('' when the source has none)",
+    "t_s": "time in the source's clock, s",
+    "speed_mps": "follower speed, m/s",
+    "leader_speed_mps": "leader speed, m/s",
+    "gap_m": "bumper-to-bumper gap = leader_position - position - leader_length, m",
+    "dv_mps": "V_L - V_F (the paper's sign), m/s",
+    "position_m": "follower front bumper along the road, m",
+    "leader_position_m": "leader front bumper along the road, m",
+    "leader_length_m": "leader length used for the gap (recorded or the stated default), m",
+    "accel_mps2": "follower acceleration, m/s² (see accel_source)",
+    "accel_source": "'recorded' (the source's value) or 'forward_difference' ((V(t+1)-V(t))/dt)",
+    "file": "source file the row came from",
+    "row": "1-based data row in that file (the header is not counted)",
+}
+"""Columns of the canonical pair table, with their meaning and units."""
+
+NUMERIC_COLUMNS = (
+    "t_s",
+    "speed_mps",
+    "leader_speed_mps",
+    "gap_m",
+    "position_m",
+    "leader_position_m",
+    "leader_length_m",
+)
+FORWARD_DIFFERENCE = "forward_difference"
+RECORDED = "recorded"
+GAP_TOLERANCE_M = 0.05
+"""Allowed |gap - (leader_position - position - leader_length)|, m (rounding of sources)."""
+
+# Known unit slips: ratio of speed to Δposition/Δt they produce, and what it means.
+_UNIT_SLIPS = (
+    (1.0 / 0.44704, "speeds look like mph (positions in m)"),
+    (1.0 / 0.3048, "speeds look like ft/s while positions are in m"),
+    (3.6, "speeds look like km/h"),
+    (0.3048, "positions look like feet while speeds are in m/s"),
+    (0.44704, "speeds look converted from mph twice"),
+    (0.3048 / 0.44704, "speeds look like mph while positions are in feet"),
+)
+
+
+class DataValidationError(ValueError):
+    """A source that cannot become a correct episode; the message names file and row."""
+
+
+@dataclass
+class Issue:
+    """One repair, rejection or note made while ingesting."""
+
+    kind: str
+    """'split', 'rejected_pair', 'rejected_file', 'skipped_file', 'short_pair' or 'note'."""
+    file: str
+    """File concerned."""
+    message: str
+    """What happened and why."""
+    pair_id: str = ""
+    """Pair concerned, '' for a whole file."""
+    row: int | None = None
+    """1-based data row, where one row is to blame."""
+
+
+@dataclass
+class IngestReport:
+    """Everything ingestion did besides the happy path, in order."""
+
+    issues: list[Issue] = field(default_factory=list)
+    """Repairs, rejections and notes."""
+
+    def add(self, kind: str, file: str, message: str, pair_id: str = "", row=None) -> None:
+        """Record one issue."""
+        self.issues.append(Issue(kind, file, message, pair_id, None if row is None else int(row)))
+
+    def of_kind(self, kind: str) -> list[Issue]:
+        """Issues of one kind."""
+        return [i for i in self.issues if i.kind == kind]
+
+    def to_dict(self) -> dict:
+        """JSON-able form."""
+        return {"issues": [asdict(i) for i in self.issues]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> IngestReport:
+        """Inverse of :meth:`to_dict`."""
+        return cls([Issue(**i) for i in d.get("issues", [])])
+
+
+def require_columns(columns, required, file: str) -> None:
+    """Raise naming the file and every missing column."""
+    missing = [c for c in required if c not in set(columns)]
+    if missing:
+        raise DataValidationError(f"{file}: missing column(s) {missing}; found {list(columns)}")
+
+
+def check_speed_units(table: pd.DataFrame, cfg: LoadConfig, file: str) -> None:
+    """Compare speeds with Δposition/Δt over moving steps; raise naming the likely unit slip.
+
+    The median of (V(t) + V(t+1))/2 / (Δx/Δt) is 1 when speeds and positions agree; a few
+    splices do not move the median, a unit slip moves all of it.
+    """
+    same = table["pair_id"].to_numpy()[1:] == table["pair_id"].to_numpy()[:-1]
+    dt = np.diff(table["t_s"].to_numpy())
+    for who, pos, spd in (
+        ("follower", "position_m", "speed_mps"),
+        ("leader", "leader_position_m", "leader_speed_mps"),
+    ):
+        v = table[spd].to_numpy()
+        rate = np.diff(table[pos].to_numpy()) / np.where(dt > 0, dt, np.nan)
+        v_mid = 0.5 * (v[1:] + v[:-1])
+        ok = same & (np.abs(dt - cfg.dt_s) < 1e-3) & (rate > 1.0) & (v_mid > 0.1)
+        if not ok.any():
+            continue  # nothing moves: units cannot be checked, and nothing depends on them
+        ratio = float(np.median(v_mid[ok] / rate[ok]))
+        if abs(ratio - 1.0) > cfg.speed_ratio_tolerance:
+            factor, meaning = min(_UNIT_SLIPS, key=lambda s: abs(np.log(ratio / s[0])))
+            hint = meaning if abs(np.log(ratio / factor)) < 0.05 else "units do not match"
+            raise DataValidationError(
+                f"{file}: {who} speed / (Δposition/Δt) is {ratio:.3f} (median of "
+                f"{int(ok.sum())} moving steps), want 1 ± {cfg.speed_ratio_tolerance}: "
+                f"{hint} (ratio {factor:.3f})"
+            )
+
+
+def _first_problem(seg: pd.DataFrame, cfg: LoadConfig) -> tuple[int, str] | None:
+    """The first (row, reason) that makes a pair unusable, or None."""
+    rows = seg["row"].to_numpy()
+    numeric = seg[list(NUMERIC_COLUMNS)].to_numpy(dtype=float)
+    nan = np.isnan(numeric)
+    if (seg["accel_source"] == RECORDED).any():
+        nan = np.column_stack([nan, np.isnan(seg["accel_mps2"].to_numpy(dtype=float))])
+    if nan.any():
+        i = int(np.argmax(nan.any(axis=1)))
+        names = [*NUMERIC_COLUMNS, "accel_mps2"]
+        bad = [names[j] for j in np.flatnonzero(nan[i])]
+        return rows[i], f"missing value (NaN) in {bad}"
+    t = seg["t_s"].to_numpy()
+    dt = np.diff(t)
+    if (dt <= 0).any():
+        i = int(np.argmax(dt <= 0))
+        what = "duplicated" if dt[i] == 0 else "non-increasing"
+        return rows[i + 1], f"{what} time stamp t={t[i + 1]:.3f} s after t={t[i]:.3f} s"
+    steps = dt / cfg.dt_s
+    off = np.abs(steps - np.round(steps)) > 1e-3
+    if off.any():
+        i = int(np.argmax(off))
+        return rows[i + 1], f"time step {dt[i]:.4f} s is not a multiple of {cfg.dt_s} s"
+    for col, what in (("leader_id", "leader"), ("leader_length_m", "leader length")):
+        values = seg[col].to_numpy()
+        changed = values != values[0]
+        if changed.any():
+            i = int(np.argmax(changed))
+            return rows[i], f"leader change within one pair: {what} {values[0]!r} -> {values[i]!r}"
+    for col, what in (("speed_mps", "follower speed"), ("leader_speed_mps", "leader speed")):
+        v = seg[col].to_numpy()
+        if (v < 0).any():
+            i = int(np.argmax(v < 0))
+            return rows[i], f"negative {what} {v[i]:.3f} m/s"
+    gap = seg["gap_m"].to_numpy()
+    if (gap < 0).any():
+        i = int(np.argmax(gap < 0))
+        return rows[i], f"negative gap {gap[i]:.3f} m (vehicles overlap)"
+    implied = seg["leader_position_m"] - seg["position_m"] - seg["leader_length_m"]
+    wrong = np.abs(gap - implied.to_numpy()) > GAP_TOLERANCE_M
+    if wrong.any():
+        i = int(np.argmax(wrong))
+        return rows[i], (
+            f"gap {gap[i]:.3f} m differs from leader position - position - leader length "
+            f"= {implied.iloc[i]:.3f} m (front-to-front spacing given as gap?)"
+        )
+    return None
+
+
+def _split_points(seg: pd.DataFrame, cfg: LoadConfig) -> list[tuple[int, str]]:
+    """Indices i where a new segment starts at row i, with the reason (time gap or splice)."""
+    t = seg["t_s"].to_numpy()
+    dt = np.diff(t)
+    cuts: dict[int, list[str]] = {}
+    rows = seg["row"].to_numpy()
+    for i in np.flatnonzero(dt > 1.5 * cfg.dt_s):
+        cuts.setdefault(i + 1, []).append(f"time gap of {dt[i]:.1f} s")
+    for who, pos, spd in (
+        ("follower", "position_m", "speed_mps"),
+        ("leader", "leader_position_m", "leader_speed_mps"),
+    ):
+        x = seg[pos].to_numpy()
+        v = seg[spd].to_numpy()
+        moved = np.diff(x)
+        expected = 0.5 * (v[1:] + v[:-1]) * dt
+        for i in np.flatnonzero(np.abs(moved - expected) > cfg.max_position_residual_m):
+            direction = "back" if moved[i] < 0 else "forward"
+            cuts.setdefault(i + 1, []).append(
+                f"{who} position jumps {direction} by {abs(moved[i]):.1f} m "
+                f"(its speed implies {expected[i]:+.2f} m)"
+            )
+    return [
+        (i, f"{' and '.join(r)} between rows {rows[i - 1]} and {rows[i]}")
+        for i, r in sorted(cuts.items())
+    ]
+
+
+def validate_pairs(table: pd.DataFrame, cfg: LoadConfig, report: IngestReport) -> pd.DataFrame:
+    """Check a loader's pair table; return it split at splices, with dv and accel filled.
+
+    The table must hold every column of :data:`PAIR_COLUMNS` except ``dv_mps``, rows of a
+    pair in time order; ``accel_mps2`` may be NaN where ``accel_source`` is
+    'forward_difference'. File-wide problems (missing columns, speed units) always raise
+    :class:`DataValidationError`. A pair with NaN, non-increasing or irregular time stamps,
+    a leader change, a negative speed or gap, or a gap that is not
+    leader_position - position - leader_length is rejected and reported
+    (``cfg.on_invalid='reject'``) or raises (``'raise'``). Time gaps and position jumps
+    (splices) split a pair into segments ``<pair_id>/1``, ``/2``, ... and are reported.
+    """
+    file = str(table["file"].iloc[0]) if len(table) else "<empty table>"
+    require_columns(table.columns, [c for c in PAIR_COLUMNS if c != "dv_mps"], file)
+    check_speed_units(table, cfg, file)
+    kept = []
+    for pair_id, seg in table.groupby("pair_id", sort=False):
+        problem = _first_problem(seg, cfg)
+        if problem is not None:
+            row, reason = problem
+            if cfg.on_invalid == "raise":
+                raise DataValidationError(f"{file}, row {row}: {reason} (pair {pair_id})")
+            report.add("rejected_pair", file, reason, pair_id, row)
+            continue
+        cuts = _split_points(seg, cfg)
+        seg = seg.copy()
+        if cuts:
+            starts = np.zeros(len(seg), dtype=int)
+            starts[[i for i, _ in cuts]] = 1
+            seg["pair_id"] = [f"{pair_id}/{k + 1}" for k in np.cumsum(starts)]
+            for i, reason in cuts:
+                report.add(
+                    "split", file, f"{reason}: pair split there", pair_id, seg["row"].iloc[i]
+                )
+        kept.append(seg)
+    if not kept:
+        return pd.DataFrame(columns=list(PAIR_COLUMNS))
+    out = pd.concat(kept, ignore_index=True)
+    out["dv_mps"] = out["leader_speed_mps"] - out["speed_mps"]
+    _fill_forward_accel(out)
+    return out[list(PAIR_COLUMNS)]
+
+
+def _fill_forward_accel(table: pd.DataFrame) -> None:
+    """Forward-difference accelerations per final segment; a segment's last row repeats the
+    one before it (a one-row segment gets 0)."""
+    fd = table["accel_source"].to_numpy() == FORWARD_DIFFERENCE
+    if not fd.any():
+        return
+    g = table.groupby("pair_id", sort=False)
+    nxt_v = g["speed_mps"].shift(-1)
+    nxt_t = g["t_s"].shift(-1)
+    a = (nxt_v - table["speed_mps"]) / (nxt_t - table["t_s"])
+    a = a.groupby(table["pair_id"], sort=False).ffill().fillna(0.0)
+    table.loc[fd, "accel_mps2"] = a[fd].to_numpy()
