@@ -66,7 +66,8 @@ class Policy:
         if states.ndim != 3 or states.shape[-1] != len(FEATURES):
             raise ValueError(f"states must be (B, T, {len(FEATURES)}), got {states.shape}")
         if states.shape[1] < self.history_steps:
-            raise ValueError(f"policy reads {self.history_steps} observations, got {states.shape[1]}")
+            raise ValueError(f"policy reads {self.history_steps} observations, "
+                             f"got {states.shape[1]}")
         x = torch.from_numpy(self.normalizer(states[:, -self.history_steps :]))
         accel, beta = self.actor(x)
         return PolicyOutput(accel.numpy().astype(np.float64),

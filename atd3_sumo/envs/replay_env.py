@@ -78,7 +78,8 @@ class CarFollowingReplayEnv(gym.Env):
         if options and "episode" in options:
             self._episode = int(options["episode"])
             if not 0 <= self._episode < len(self.episodes):
-                raise ValueError(f"episode {self._episode} out of range 0..{len(self.episodes) - 1}")
+                raise ValueError(f"episode {self._episode} out of range "
+                                 f"0..{len(self.episodes) - 1}")
         else:
             self._episode = int(self.np_random.integers(len(self.episodes)))
         self._replay = BatchedReplay(

@@ -1,0 +1,60 @@
+"""Physics and metrics against hand calculations."""
+
+import numpy as np
+import pytest
+
+from atd3_sumo.physics import (
+    IDMParams,
+    idm_accel,
+    kinematic_step,
+    observed_accel,
+    rmspe,
+    speed_reward,
+)
+
+
+def test_kinematic_step_by_hand():
+    # V_F 10 m/s, a = 2 m/s², dt 0.1: V_F' = 10.2; V_L' = 11 -> ΔV' = 0.8;
+    # ΔS' = 20 + (ΔV 1.0 + 0.8)/2 * 0.1 = 20.09
+    v, gap, dv = kinematic_step(np.array(10.0), np.array(20.0), np.array(1.0), np.array(11.0),
+                                np.array(2.0), 0.1)
+    assert v == pytest.approx(10.2) and dv == pytest.approx(0.8) and gap == pytest.approx(20.09)
+
+
+def test_kinematic_step_does_not_reverse():
+    v, _, _ = kinematic_step(np.array([0.3]), np.array([5.0]), np.array([0.0]), np.array([0.0]),
+                             np.array([-7.5]), 0.1)
+    assert v[0] == 0.0
+
+
+def test_rmspe_by_hand():
+    # errors 1 and -1 over speeds 10 and 10: sqrt(2 / 200) = 0.1
+    assert rmspe(np.array([11.0, 9.0]), np.array([10.0, 10.0])) == pytest.approx(0.1)
+    with pytest.raises(ValueError):
+        rmspe(np.zeros(3), np.zeros(3))
+
+
+def test_reward_prefers_closer_speed_and_guards_standstill():
+    r = speed_reward(np.array([10.1, 11.0, 0.5]), np.array([10.0, 10.0, 0.0]))
+    assert r[0] > r[1]
+    assert np.isfinite(r).all()
+    # 1 % error -> -log(0.01) = 4.605
+    assert r[0] == pytest.approx(-np.log(0.01 + 1e-8), rel=1e-6)
+
+
+def test_observed_accel_replays_speed_exactly():
+    v = np.array([10.0, 10.5, 10.2, 9.0])
+    a = observed_accel(v, 0.1)
+    assert np.allclose(v[0] + np.cumsum(a) * 0.1, v[1:])
+
+
+def test_idm_equilibrium_and_free_road():
+    p = IDMParams()
+    # free road, at rest: full acceleration
+    assert idm_accel(np.array(0.0), np.array(0.0), np.array(1e6), p) == pytest.approx(
+        p.max_accel_mps2, rel=1e-6)
+    # at the desired speed with a huge gap: zero acceleration
+    assert idm_accel(np.array(p.desired_speed_mps), np.array(0.0), np.array(1e9), p) == \
+        pytest.approx(0.0, abs=1e-6)
+    # closing in fast on a short gap: hard braking
+    assert idm_accel(np.array(20.0), np.array(-10.0), np.array(10.0), p) < -5.0
