@@ -88,9 +88,11 @@ def load_reconstructed(
     raw = pd.read_csv(path)
     require_columns(raw.columns, COLUMNS, str(path))
     ident = pair_identity(path)
+    # dv itself is not used (ΔV is recomputed), but a wrong sign means a different layout.
     dv_ok = np.isclose(raw["dv"], raw["v_follower"] - raw["v_leader"], atol=1e-6)
-    if not dv_ok[raw["dv"].notna()].all():
-        i = int(np.argmax(~dv_ok.to_numpy()))
+    dv_ok |= raw[["dv", "v_follower", "v_leader"]].isna().any(axis=1).to_numpy()
+    if not dv_ok.all():
+        i = int(np.argmax(~dv_ok))
         raise DataValidationError(
             f"{path}, row {i + 1}: dv is not v_follower - v_leader; the layout is not "
             "the reconstructed I-80 one"
