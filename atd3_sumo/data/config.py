@@ -5,6 +5,7 @@ Every field is part of the cache key: changing any of them rebuilds the prepared
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
@@ -73,5 +74,5 @@ class PrepareConfig:
     """Split settings."""
 
     def to_dict(self) -> dict:
-        """JSON-able form (stored in the cache manifest)."""
-        return asdict(self)
+        """JSON form, as stored in (and read back from) the cache manifest."""
+        return json.loads(json.dumps(asdict(self)))

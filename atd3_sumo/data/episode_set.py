@@ -61,7 +61,9 @@ class EpisodeSet:
                 raise ValueError(f"{name} has shape {np.shape(getattr(self, name))}, want {shape}")
         for name in EPISODE_ARRAYS:
             if np.shape(getattr(self, name)) != shape[:1]:
-                raise ValueError(f"{name} has shape {np.shape(getattr(self, name))}, want {shape[:1]}")
+                raise ValueError(
+                    f"{name} has shape {np.shape(getattr(self, name))}, want {shape[:1]}"
+                )
 
     @property
     def dv_mps(self) -> np.ndarray:

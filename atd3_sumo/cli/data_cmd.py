@@ -1,0 +1,64 @@
+"""`atd3-sumo data ...`: prepare the NGSIM episode cache."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+from atd3_sumo.data.config import EpisodeConfig, LoadConfig, PrepareConfig, SplitConfig
+from atd3_sumo.data.paths import default_cache_dir, default_source_dir
+from atd3_sumo.data.prepare import format_summary, prepare
+
+
+def register(subparsers) -> None:
+    """Add the `data` command group."""
+    data = subparsers.add_parser("data", help="NGSIM ingestion and the episode cache")
+    sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
+    p = sub.add_parser(
+        "prepare",
+        help="load NGSIM sources, cut episodes, split by driver, cache under data/cache",
+        description="Load every NGSIM file found under the sources (any mix of layouts), "
+        "validate it, cut fixed-length episodes, split train/validation/test by driver and "
+        "cache them. Reuses the cache when sources and settings are unchanged.",
+    )
+    p.add_argument(
+        "--source",
+        action="append",
+        type=Path,
+        metavar="DIR",
+        help=f"NGSIM file or directory, repeatable (default {default_source_dir()})",
+    )
+    p.add_argument(
+        "--out", type=Path, metavar="DIR", help=f"cache directory (default {default_cache_dir()})"
+    )
+    p.add_argument(
+        "--episode-steps",
+        type=int,
+        default=EpisodeConfig.sim_steps,
+        metavar="N",
+        help="simulated steps per episode, after the warm-up (default %(default)s)",
+    )
+    p.add_argument(
+        "--warmup-steps",
+        type=int,
+        default=EpisodeConfig.warmup_steps,
+        metavar="N",
+        help="observed warm-up rows per episode (default %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=SplitConfig.seed, help="split seed (default 0)")
+    p.add_argument("--strict", action="store_true", help="stop at the first invalid pair or file")
+    p.add_argument("--force", action="store_true", help="rebuild even when the cache matches")
+    p.set_defaults(func=_prepare)
+    data.set_defaults(func=lambda args: data.print_help() or 2)
+
+
+def _prepare(args: argparse.Namespace) -> int:
+    config = PrepareConfig(
+        load=replace(LoadConfig(), on_invalid="raise" if args.strict else "reject"),
+        episodes=EpisodeConfig(warmup_steps=args.warmup_steps, sim_steps=args.episode_steps),
+        split=SplitConfig(seed=args.seed),
+    )
+    prepared = prepare(args.source, args.out, config, progress=True, force=args.force)
+    print(format_summary(prepared))
+    return 0
