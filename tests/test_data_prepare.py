@@ -73,7 +73,7 @@ def test_cache_hit_then_rebuild_on_changed_source_or_config(sources, tmp_path):
     assert not changed.cache_hit
     assert changed.reason == "rebuilt: 1 source file(s) changed (ngsim/us101/train3.csv)"
     reseeded = prepare([sources], cache, PrepareConfig(split=SplitConfig(seed=1)))
-    assert reseeded.reason == "rebuilt: config changed"
+    assert reseeded.reason == "rebuilt: config or cache format changed"
 
 
 def test_failed_prepare_leaves_the_old_cache(sources, tmp_path, monkeypatch):

@@ -31,8 +31,8 @@ from atd3_sumo.data.paths import default_cache_dir, default_source_dir
 from atd3_sumo.data.table import PAIR_COLUMNS, DataValidationError, IngestReport
 
 MANIFEST_FILE = "manifest.json"
-CACHE_FORMAT = 1
-"""Bumped when the cache layout or the meaning of its arrays changes."""
+CACHE_FORMAT = 2
+"""Bumped when the cache layout, the manifest or the meaning of its arrays changes."""
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ def _cache_miss_reason(old: dict | None, entries: list[dict], config: PrepareCon
     if old is None:
         return "no cache yet"
     if old.get("format") != CACHE_FORMAT or old.get("config") != config.to_dict():
-        return "config changed"
+        return "config or cache format changed"
     before = {e["name"]: e["sha256"] for e in old.get("sources", [])}
     now = {e["name"]: e["sha256"] for e in entries}
     changed = sorted(n for n in now.keys() & before.keys() if now[n] != before[n])
@@ -160,7 +160,7 @@ def prepare(
         "digest": digest,
         "config": config.to_dict(),
         "sources": entries,
-        "by_source": _source_counts(table, episodes),
+        "by_source": _source_counts(table, episodes, config.episodes.rows),
         "counts": _split_counts(splits),
         "report": report.to_dict(),
     }
@@ -168,7 +168,8 @@ def prepare(
     return PreparedData(out, manifest, False, f"rebuilt: {reason}")
 
 
-def _source_counts(table: pd.DataFrame, episodes: EpisodeSet) -> dict:
+def _source_counts(table: pd.DataFrame, episodes: EpisodeSet, rows: int) -> dict:
+    """Drivers, segments, rows and episodes per source; segments too short for an episode."""
     sizes = table.groupby("pair_id", sort=False).size()
     source_of = table.groupby("pair_id", sort=False)["source"].first()
     made = Counter(episodes.source.tolist())
@@ -177,6 +178,7 @@ def _source_counts(table: pd.DataFrame, episodes: EpisodeSet) -> dict:
             "segments": int(len(part)),
             "rows": int(part.sum()),
             "longest_segment_rows": int(part.max()),
+            "short_segments": int((part < rows).sum()),
             "drivers": int(table.loc[table["source"] == src, "driver_id"].nunique()),
             "episodes": int(made.get(src, 0)),
         }
@@ -286,11 +288,8 @@ def format_summary(prepared: PreparedData) -> str:
         issues = report.of_kind(kind)
         lines.append(f"  {title}: {len(issues) or 'none'}")
         lines += [f"    {i.file}{f' [{i.pair_id}]' * bool(i.pair_id)}: {i.message}" for i in issues]
-    short = Counter(i.message.split(":")[0] for i in report.of_kind("short_pair"))
-    lines.append(
-        f"  pairs too short for one {rows}-row episode: "
-        + (", ".join(f"{src} {n}" for src, n in sorted(short.items())) or "none")
-    )
+    short = [f"{src} {c['short_segments']}" for src, c in m["by_source"].items()]
+    lines.append(f"  segments too short for one {rows}-row episode: {', '.join(short) or 'none'}")
     notes: dict[str, list[str]] = defaultdict(list)
     for i in report.of_kind("note"):
         notes[i.message].append(i.file)

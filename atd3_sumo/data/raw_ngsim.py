@@ -13,6 +13,11 @@ throughout (a change of ``Preceding`` ends the pair), (2) gap < ``max_gap_m``,
 the same ``Lane_ID`` instead, (4) at least ``min_pair_duration_s`` of consecutive frames.
 The gap subtracts the leader's ``v_Length``, or ``default_leader_length_m`` where absent.
 Which criterion and length were used is written to the report.
+
+Drivers are 'site:period:Vehicle_ID' with the period taken from the file name (e.g.
+'0400-0415'), else the file stem: a re-extraction of a period that another source also
+covers (Coifman & Li's I-80 16:00-16:15) numbers its vehicles differently, so the same
+physical driver can carry two ids across sources.
 """
 
 from __future__ import annotations
