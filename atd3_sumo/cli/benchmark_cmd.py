@@ -1,0 +1,45 @@
+"""`atd3-sumo benchmark`: train and score ATD3 and the seven baselines (the paper's Table 1)."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+from atd3_sumo.data.paths import default_cache_dir
+from atd3_sumo.data.prepare import load_split
+from atd3_sumo.evaluation.benchmark import METHODS, BenchmarkConfig, run_benchmark
+
+
+def register(subparsers) -> None:
+    """Add the `benchmark` command."""
+    p = subparsers.add_parser(
+        "benchmark",
+        help="train and score every method on one split; write table1.csv/.md and figures",
+        description="Train IDM (GA and CMA-ES), ANN, ANNRT, RNN, Attn, DDPG, DDPGRT and ATD3 "
+        "on the prepared training drivers, select on the validation drivers, score closed loop "
+        "on the test drivers. Results of finished (method, seed) runs under --out are reused "
+        "when their configuration and data are unchanged.",
+    )
+    p.add_argument("--models", nargs="+", choices=METHODS, default=list(METHODS),
+                   metavar="NAME", help=f"methods to run (default all: {' '.join(METHODS)})")
+    p.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
+    p.add_argument("--quick", action="store_true",
+                   help="tiny smoke configuration (a few episodes, a few updates)")
+    p.add_argument("--data-dir", type=Path, metavar="DIR",
+                   help=f"prepared episode cache (default {default_cache_dir()})")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--no-progress", action="store_true", help="no per-epoch output")
+    p.set_defaults(func=_benchmark)
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    config = BenchmarkConfig.quick() if args.quick else BenchmarkConfig()
+    config = replace(config, methods=tuple(m for m in METHODS if m in args.models),
+                     seeds=args.seeds or config.seeds)
+    train, validation, test = (load_split(s, args.data_dir)
+                               for s in ("train", "validation", "test"))
+    run_benchmark(config, train, validation, test, args.out, progress=not args.no_progress)
+    print((args.out / "table1.md").read_text(), end="")
+    print(f"written: {args.out}/table1.csv, table1.md, runs.csv, fig*.png, runs/, models/")
+    return 0

@@ -1,0 +1,301 @@
+"""The paper's Table 1: ATD3 and the seven baselines trained on one split, judged one way.
+
+Every method is trained on the same training drivers, selected on the same validation
+drivers, and scored closed loop on the same test drivers with
+:func:`atd3_sumo.evaluation.closed_loop.evaluate`: only the leader is replayed, the model's
+own speed and gap feed its next state, and every model simulates the same 400 steps after
+the same 10-step observed warm-up (models that read one observation just look at less).
+
+Methods (hidden size 100, inputs (V_F, ΔV, ΔS) in SI units, as ATD3):
+- IDM: calibrated by a genetic algorithm (the paper's choice); IDM-CMA: by CMA-ES, beside it;
+- ANN / ANNRT: one hidden layer over the current / last 10 observations, supervised;
+- RNN: a GRU over the last 10 observations, supervised (the paper's table calls it RNN);
+- Attn: the ATD3 actor network, supervised;
+- DDPG / DDPGRT: the TD3 trainer configured as DDPG (one critic, no policy delay, no target
+  smoothing) with the MLP actor over 1 / 10 observations;
+- ATD3: the TD3 trainer with the attention actor.
+Per (method, seed) the trained model and its test metrics are kept under ``out/runs`` and
+``out/models`` and reused by a later run with the same configuration, so a long run that
+stops can be continued.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from atd3_sumo.data.episode_set import EpisodeSet
+from atd3_sumo.evaluation.closed_loop import DriverModel, evaluate, rollout
+from atd3_sumo.evaluation.figures import plot_attention_over_time, plot_speed_traces
+from atd3_sumo.observation import HISTORY_STEPS
+from atd3_sumo.physics import IDMParams
+from atd3_sumo.policy_file import load_policy
+from atd3_sumo.training.idm_calibration import (
+    CMAConfig,
+    GAConfig,
+    IDMDriver,
+    calibrate_cma,
+    calibrate_ga,
+)
+from atd3_sumo.training.supervised import SupervisedConfig, train_supervised
+from atd3_sumo.training.td3 import TD3Config, train_td3
+
+IDM_METHODS = ("IDM", "IDM-CMA")
+METHODS = ("IDM", "IDM-CMA", "ANN", "ANNRT", "RNN", "Attn", "DDPG", "DDPGRT", "ATD3")
+"""Table rows, in the paper's order; IDM-CMA is ours, beside the paper's GA-calibrated IDM."""
+PAPER_RMSPE_PCT = {"IDM": 13.28, "ANN": 9.04, "ANNRT": 8.56, "RNN": 8.50, "Attn": 8.09,
+                   "DDPG": 8.10, "DDPGRT": 7.82, "ATD3": 7.55}
+"""Table 1 of Fu, Gao & Wu (NGSIM), RMSPE of speed, %."""
+FOLLOWNET = {"IDM": ("IDM", 54.97, None), "ANN": ("NN", 29.00, 3.46),
+             "RNN": ("LSTM", 23.86, 17.30), "DDPG": ("DDPG", 46.93, None)}
+"""FollowNet (Chen et al. 2023) on NGSIM, by our closest method: (their model, spacing MSE
+m², collision rate ‰ or None where not reported)."""
+SUPERVISED_ACTORS = {"ANN": ("mlp", 1), "ANNRT": ("mlp", HISTORY_STEPS),
+                     "RNN": ("gru", HISTORY_STEPS), "Attn": ("attention", HISTORY_STEPS)}
+"""Supervised methods: (actor architecture, observations read)."""
+RL_ACTORS = {"DDPG": ("mlp", 1), "DDPGRT": ("mlp", HISTORY_STEPS),
+             "ATD3": ("attention", HISTORY_STEPS)}
+"""Methods trained by the TD3 code: (actor architecture, observations read)."""
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """What the benchmark trains and on how much data; per-method configs derive from it."""
+
+    methods: tuple[str, ...] = METHODS
+    """Rows of the table, a subset of :data:`METHODS`."""
+    seeds: int = 3
+    """Seeds 0 .. seeds-1 per method; the table gives mean ± std over them."""
+    ga: GAConfig = field(default_factory=GAConfig)
+    """IDM's genetic algorithm (its seed is replaced per run)."""
+    cma: CMAConfig = field(default_factory=CMAConfig)
+    """IDM-CMA's CMA-ES (its seed is replaced per run)."""
+    supervised: SupervisedConfig = field(default_factory=SupervisedConfig)
+    """Base of ANN, ANNRT, RNN, Attn: each replaces the actor's architecture and history."""
+    td3: TD3Config = field(default_factory=TD3Config)
+    """Base of ATD3; DDPG and DDPGRT replace the critic count, delay, smoothing and actor."""
+    max_train_episodes: int | None = None
+    """Use only the first this many training (and validation) episodes; None: all."""
+    max_test_episodes: int | None = None
+    """Score on only the first this many test episodes; None: all."""
+
+    def __post_init__(self):
+        unknown = set(self.methods) - set(METHODS)
+        if unknown:
+            raise ValueError(f"unknown methods {sorted(unknown)}; known: {list(METHODS)}")
+        if self.seeds < 1:
+            raise ValueError("seeds must be at least 1")
+
+    @classmethod
+    def quick(cls, **overrides) -> BenchmarkConfig:
+        """A smoke configuration: every method runs end to end in about a minute."""
+        base = cls(
+            seeds=1,
+            ga=GAConfig(population=6, generations=2),
+            cma=CMAConfig(population=6, iterations=2),
+            supervised=SupervisedConfig(epochs=2, max_batches_per_epoch=5),
+            td3=TD3Config(epochs=2, cycles_per_epoch=3, env_batch=8, updates_per_cycle=2,
+                          batch_size=16),
+            max_train_episodes=8,
+            max_test_episodes=4,
+        )
+        return replace(base, **overrides)
+
+
+def method_config(config: BenchmarkConfig, method: str, seed: int):
+    """The training configuration of one method and seed, derived from the base configs."""
+    if method == "IDM":
+        return replace(config.ga, seed=seed)
+    if method == "IDM-CMA":
+        return replace(config.cma, seed=seed)
+    if method in SUPERVISED_ACTORS:
+        arch, history = SUPERVISED_ACTORS[method]
+        actor = replace(config.supervised.actor, architecture=arch, history_steps=history)
+        return replace(config.supervised, actor=actor, seed=seed)
+    arch, history = RL_ACTORS[method]
+    td3 = replace(config.td3, actor=replace(config.td3.actor, architecture=arch,
+                                            history_steps=history), seed=seed)
+    if method == "ATD3":
+        return td3
+    return replace(td3, n_critics=1, policy_delay=1, target_noise_std_mps2=0.0)  # DDPG
+
+
+def train_method(method: str, method_cfg, train: EpisodeSet, validation: EpisodeSet,
+                 progress: bool = False) -> tuple[DriverModel, float, dict]:
+    """Train one method: (driver model, training time s, JSON-able training record)."""
+    start = time.perf_counter()
+    if method in IDM_METHODS:
+        result = (calibrate_ga if method == "IDM" else calibrate_cma)(train, method_cfg)
+        return result.driver, time.perf_counter() - start, result.to_json()
+    if method in SUPERVISED_ACTORS:
+        result = train_supervised(method_cfg, train, validation, progress)
+        record = {"history": result.history, "best_epoch": result.best_epoch}
+    else:
+        result = train_td3(method_cfg, train, validation, progress=progress)
+        record = {"history": result.history}
+    return result.policy, time.perf_counter() - start, record
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _config_json(method_cfg) -> dict:
+    return json.loads(json.dumps(asdict(method_cfg), default=str))
+
+
+def _run_one(method, seed, config, splits, out: Path, progress) -> tuple[dict, DriverModel]:
+    """Train and score one (method, seed), or reuse what an earlier identical run left."""
+    train, validation, test = splits
+    method_cfg = method_config(config, method, seed)
+    cfg_json = _config_json(method_cfg)
+    data_digest = hashlib.sha256("".join(s.digest() for s in splits).encode()).hexdigest()
+    run_path = out / "runs" / f"{method}-seed{seed}.json"
+    model_path = out / "models" / f"{method}-seed{seed}.pt"
+    if run_path.is_file():
+        old = json.loads(run_path.read_text())
+        if old["config"] == cfg_json and old["data_digest"] == data_digest:
+            driver = (IDMDriver(IDMParams(**old["record"]["params"])) if method in IDM_METHODS
+                      else load_policy(model_path))
+            return old["row"], driver
+    driver, train_time_s, record = train_method(method, method_cfg, train, validation, progress)
+    if method not in IDM_METHODS:
+        driver.save(model_path)
+    metrics = evaluate(driver, test)
+    row = {
+        "method": method, "seed": seed, "rmspe_pct": 100 * metrics.rmspe,
+        "spacing_rmse_m": metrics.spacing_rmse_m, "spacing_mse_m2": metrics.spacing_mse_m2,
+        "collision_rate_permille": 1000 * metrics.collisions / metrics.episodes,
+        "collisions": metrics.collisions, "test_episodes": metrics.episodes,
+        "test_drivers": metrics.drivers, "train_time_s": train_time_s,
+    }
+    _write_atomic(run_path, json.dumps({"row": row, "config": cfg_json, "data_digest": data_digest,
+                                        "record": record}, indent=1, default=float))
+    return row, driver
+
+
+def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per method: mean (and std of RMSPE) over seeds, beside the published numbers."""
+    g = runs.groupby("method", sort=False)
+    table = pd.DataFrame({
+        "rmspe_pct_mean": g.rmspe_pct.mean(),
+        "rmspe_pct_std": g.rmspe_pct.std(ddof=1),
+        "spacing_rmse_m": g.spacing_rmse_m.mean(),
+        "spacing_mse_m2": g.spacing_mse_m2.mean(),
+        "collision_rate_permille": g.collision_rate_permille.mean(),
+        "train_time_s": g.train_time_s.mean(),
+        "seeds": g.seed.count(),
+    })
+    follownet = [FOLLOWNET.get(m, ("", np.nan, None)) for m in table.index]
+    table["paper_rmspe_pct"] = [PAPER_RMSPE_PCT.get(m, np.nan) for m in table.index]
+    table["follownet_model"] = [f[0] for f in follownet]
+    table["follownet_spacing_mse_m2"] = [f[1] for f in follownet]
+    table["follownet_collision_rate_permille"] = [np.nan if f[2] is None else f[2]
+                                                  for f in follownet]
+    return table.reset_index()
+
+
+def _fmt(x, digits=2) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{digits}f}"
+
+
+def table_markdown(table: pd.DataFrame, header: str) -> str:
+    """Table 1 as Markdown: ours beside the paper's RMSPE and FollowNet's spacing/collisions."""
+    lines = [header, "",
+             "| Method | RMSPE % (ours, mean ± std) | RMSPE % (paper) | spacing RMSE, m | "
+             "spacing MSE, m² | FollowNet MSE, m² | collisions, ‰ | FollowNet collisions, ‰ "
+             "| training time, s | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in table.itertuples():
+        follownet = (f"{_fmt(r.follownet_spacing_mse_m2)} ({r.follownet_model})"
+                     if r.follownet_model else "")
+        lines.append(
+            f"| {r.method} | {_fmt(r.rmspe_pct_mean)} ± {_fmt(r.rmspe_pct_std)} "
+            f"| {_fmt(r.paper_rmspe_pct)} | {_fmt(r.spacing_rmse_m)} | {_fmt(r.spacing_mse_m2)} "
+            f"| {follownet} | {_fmt(r.collision_rate_permille, 1)} "
+            f"| {_fmt(r.follownet_collision_rate_permille, 2) if r.follownet_model else ''} "
+            f"| {_fmt(r.train_time_s, 0)} | {r.seeds} |")
+    return "\n".join(lines) + "\n"
+
+
+def showcase_episode(test: EpisodeSet, history: int = HISTORY_STEPS) -> int:
+    """The test episode whose leader brakes hardest: ΔV falls most within 1 s (cf. Fig. 6)."""
+    dv = test.dv_mps[:, history:]
+    drop = dv[:, history:] - dv[:, :-history]
+    return int(np.argmin(drop.min(axis=1)))
+
+
+def write_figures(drivers: dict[str, DriverModel], test: EpisodeSet, out: Path,
+                  history: int = HISTORY_STEPS) -> list[Path]:
+    """Fig. 4 (speed of one test driver, every model) and Figs. 5-6 (β over time above that
+    driver's observations) for the attention model, ATD3 if trained, else Attn."""
+    i = showcase_episode(test, history)
+    episode = test.subset([i])
+    runs = {name: rollout(d, episode, history) for name, d in drivers.items()}
+    steps = episode.n_steps - history
+    time_s = np.arange(1, steps + 1) * episode.dt_s
+    who = f"test driver {episode.driver_id[0]} (episode {episode.episode_id[0]})"
+    paths = [plot_speed_traces(out / "fig4_speed.png", time_s, episode.speed_mps[0, history:],
+                               {n: r.speed_mps[0] for n, r in runs.items()},
+                               f"Closed-loop speed of {who}")]
+    attn = next((n for n in ("ATD3", "Attn") if n in runs and runs[n].attention is not None),
+                None)
+    if attn is not None:
+        r = runs[attn]
+        observed = np.stack([episode.speed_mps[0], episode.dv_mps[0], episode.gap_m[0]], -1)
+        paths.append(plot_attention_over_time(
+            out / "fig5_6_attention.png", time_s, r.attention[0], r.states[0, :, -1],
+            observed[history - 1 : -1], f"{attn}: attention β at every decision, {who}"))
+    return paths
+
+
+def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: EpisodeSet,
+                  test: EpisodeSet, out: str | Path, progress: bool = True) -> pd.DataFrame:
+    """Train and score every method and seed; write runs.csv, table1.csv, table1.md, figures."""
+    out = Path(out)
+    n_train, n_test = config.max_train_episodes, config.max_test_episodes
+    splits = (train.subset(np.arange(min(len(train), n_train or len(train)))),
+              validation.subset(np.arange(min(len(validation), n_train or len(validation)))),
+              test.subset(np.arange(min(len(test), n_test or len(test)))))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small networks: two threads fighting over 2 cores are ~20x slower
+    rows, first_seed_drivers = [], {}
+    start = time.perf_counter()
+    try:
+        for method in config.methods:
+            for seed in range(config.seeds):
+                row, driver = _run_one(method, seed, config, splits, out, progress)
+                rows.append(row)
+                if seed == 0:
+                    first_seed_drivers[method] = driver
+                if progress:
+                    print(f"{method} seed {seed}: test RMSPE {row['rmspe_pct']:.2f} %, "
+                          f"collisions {row['collisions']}/{row['test_episodes']}, "
+                          f"trained in {row['train_time_s']:.0f} s", flush=True)
+        runs = pd.DataFrame(rows)
+        table = summarise(runs)
+        _write_atomic(out / "runs.csv", runs.to_csv(index=False))
+        _write_atomic(out / "table1.csv", table.to_csv(index=False))
+        header = (f"Closed-loop results on {len(splits[2])} test episodes "
+                  f"({len(np.unique(splits[2].driver_id))} drivers); "
+                  f"trained on {len(splits[0])} episodes, selected on "
+                  f"{len(splits[1])}; {config.seeds} seed(s); benchmark wall time "
+                  f"{time.perf_counter() - start:.0f} s.")
+        _write_atomic(out / "table1.md", table_markdown(table, header))
+        write_figures(first_seed_drivers, splits[2], out)
+    finally:
+        torch.set_num_threads(threads)
+    return table
