@@ -13,7 +13,7 @@ from atd3_sumo.data import sample_files
 from atd3_sumo.data.config import LoadConfig, PrepareConfig, SplitConfig
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.data.paths import default_cache_dir, default_source_dir
-from atd3_sumo.data.prepare import format_summary, load_split, prepare
+from atd3_sumo.data.prepare import format_summary, load_episodes, load_split, prepare
 from atd3_sumo.data.table import DataValidationError
 
 NGSIM = default_source_dir()
@@ -156,3 +156,11 @@ def test_real_prepare_summary_names_splice_and_short_raw_pairs(tmp_path):
     assert "segments split: 1" in summary and "train28.csv" in summary
     assert "ngsim_raw: 1 files" in summary and "0 episodes  <- no episode" in summary
     assert "rejected files: none" in summary
+
+
+def test_load_episodes_without_cache(sources, tmp_path):
+    es = load_episodes([sources / "us101"])
+    assert len(es) == 5 and set(es.site) == {"US-101"} and es.n_steps == 410
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match="no NGSIM file"):
+        load_episodes([tmp_path / "empty"])

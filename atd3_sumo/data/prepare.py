@@ -23,7 +23,7 @@ from pathlib import Path
 import pandas as pd
 from tqdm import tqdm
 
-from atd3_sumo.data.config import PrepareConfig
+from atd3_sumo.data.config import LoadConfig, PrepareConfig
 from atd3_sumo.data.discover import LOADERS, MANIFEST, SourceFile, discover
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.data.episodes import SPLITS, cut_episodes, split_by_driver
@@ -125,13 +125,7 @@ def prepare(
     config = config or PrepareConfig()
     sources = [Path(s) for s in (sources or [default_source_dir()])]
     out = Path(out or default_cache_dir())
-    files = discover(sources)
-    loadable = [f for f in files if f.layout in LOADERS]
-    if not loadable:
-        raise FileNotFoundError(
-            f"no NGSIM file of a known layout under {[str(s) for s in sources]} "
-            f"(known: {sorted(LOADERS)}); pass --source or set ATD3_NGSIM_DIR"
-        )
+    files = _discover(sources)
     entries, digest = _fingerprint(files, config)
     old = _read_manifest(out)
     if not force and old is not None and old.get("digest") == digest:
@@ -139,20 +133,7 @@ def prepare(
     reason = "forced rebuild" if force else _cache_miss_reason(old, entries, config)
 
     report = IngestReport()
-    for f in files:
-        if f.layout is None:
-            report.add("skipped_file", str(f.path), "unknown layout (first line not recognised)")
-    tables = []
-    for f in tqdm(loadable, desc="NGSIM files", unit="file", disable=not progress):
-        try:
-            tables.append(LOADERS[f.layout](f.path, config.load, report))
-        except DataValidationError as exc:
-            if config.load.on_invalid == "raise":
-                raise
-            report.add("rejected_file", str(f.path), str(exc))
-    table = (
-        pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=[*PAIR_COLUMNS])
-    )
+    table = _load_files(files, config.load, report, progress)
     episodes = cut_episodes(table, config.episodes, report)
     splits = split_by_driver(episodes, config.split)
     manifest = {
@@ -166,6 +147,51 @@ def prepare(
     }
     _write_atomically(out, splits, manifest)
     return PreparedData(out, manifest, False, f"rebuilt: {reason}")
+
+
+def _load_files(
+    files: list[SourceFile], cfg: LoadConfig, report: IngestReport, progress: bool
+) -> pd.DataFrame:
+    """Canonical pair table of every loadable file; unknown layouts are skipped, invalid
+    files rejected (or raised, with ``cfg.on_invalid='raise'``), all of it reported."""
+    tables = []
+    for f in files:
+        if f.layout is None:
+            report.add("skipped_file", str(f.path), "unknown layout (first line not recognised)")
+    loadable = [f for f in files if f.layout in LOADERS]
+    for f in tqdm(loadable, desc="NGSIM files", unit="file", disable=not progress):
+        try:
+            tables.append(LOADERS[f.layout](f.path, cfg, report))
+        except DataValidationError as exc:
+            if cfg.on_invalid == "raise":
+                raise
+            report.add("rejected_file", str(f.path), str(exc))
+    return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=[*PAIR_COLUMNS])
+
+
+def load_episodes(
+    sources: list[Path], config: PrepareConfig | None = None, report: IngestReport | None = None
+) -> EpisodeSet:
+    """All episodes of the given NGSIM files or directories, uncached and unsplit.
+
+    For evaluating on a user's own extract; ``report`` (if given) collects the repairs and
+    rejections. Raises FileNotFoundError when no file of a known layout is found.
+    """
+    config = config or PrepareConfig()
+    report = report if report is not None else IngestReport()
+    files = _discover([Path(s) for s in sources])
+    return cut_episodes(_load_files(files, config.load, report, False), config.episodes, report)
+
+
+def _discover(sources: list[Path]) -> list[SourceFile]:
+    """:func:`discover`, refusing a tree without a single file of a known layout."""
+    files = discover(sources)
+    if not any(f.layout in LOADERS for f in files):
+        raise FileNotFoundError(
+            f"no NGSIM file of a known layout under {[str(s) for s in sources]} "
+            f"(known: {sorted(LOADERS)}); pass --source or set ATD3_NGSIM_DIR"
+        )
+    return files
 
 
 def _source_counts(table: pd.DataFrame, episodes: EpisodeSet, rows: int) -> dict:
