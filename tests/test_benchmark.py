@@ -1,0 +1,75 @@
+"""`atd3-sumo benchmark --quick` end to end, and the table's arithmetic."""
+
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from atd3_sumo.cli import main
+from atd3_sumo.data.synthetic import synthetic_episodes
+from atd3_sumo.evaluation.benchmark import METHODS, PAPER_RMSPE_PCT, showcase_episode, summarise
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A prepared-episode cache of synthetic drivers (train/validation/test)."""
+    d = tmp_path_factory.mktemp("cache")
+    for seed, split in enumerate(("train", "validation", "test")):
+        synthetic_episodes(10, n_steps=160, seed=seed).save(d / f"{split}.npz")
+    return d
+
+
+def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
+                 "--no-progress"]) == 0
+    table = pd.read_csv(out / "table1.csv")
+    assert list(table.method) == list(METHODS)
+    assert np.all(np.isfinite(table.rmspe_pct_mean)) and np.all(table.rmspe_pct_mean >= 0)
+    assert np.all((table.collision_rate_permille >= 0) & (table.collision_rate_permille <= 1000))
+    assert table.set_index("method").paper_rmspe_pct["ATD3"] == PAPER_RMSPE_PCT["ATD3"]
+    assert table.set_index("method").follownet_spacing_mse_m2["RNN"] == 23.86
+    md = (out / "table1.md").read_text()
+    assert "| ATD3 |" in md and "7.55" in md
+    assert "| ATD3 |" in capsys.readouterr().out
+    for name in ("fig4_speed.png", "fig5_6_attention.png", "runs.csv"):
+        assert (out / name).stat().st_size > 0
+    assert len(list((out / "models").glob("*.pt"))) == len(METHODS) - 2  # IDMs are JSON
+    # a second identical run reuses every (method, seed) and gives the same table
+    start = time.perf_counter()
+    assert main(["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
+                 "--no-progress", "--models", "IDM", "ATD3"]) == 0
+    assert time.perf_counter() - start < 10
+    again = pd.read_csv(out / "table1.csv").set_index("method")
+    assert list(again.index) == ["IDM", "ATD3"]
+    for m in again.index:
+        assert again.rmspe_pct_mean[m] == table.set_index("method").rmspe_pct_mean[m]
+
+
+def test_missing_cache_is_a_clear_error(tmp_path, capsys):
+    assert main(["benchmark", "--quick", "--data-dir", str(tmp_path), "--out",
+                 str(tmp_path / "o")]) == 1
+    assert "data prepare" in capsys.readouterr().err
+
+
+def test_summary_gives_mean_and_std_over_seeds():
+    runs = pd.DataFrame({"method": ["ANN", "ANN", "IDM"], "seed": [0, 1, 0],
+                         "rmspe_pct": [9.0, 11.0, 12.0], "spacing_rmse_m": [2.0, 4.0, 3.0],
+                         "spacing_mse_m2": [4.0, 16.0, 9.0],
+                         "collision_rate_permille": [0.0, 10.0, 0.0],
+                         "train_time_s": [1.0, 3.0, 5.0]})
+    t = summarise(runs).set_index("method")
+    assert t.rmspe_pct_mean["ANN"] == 10.0
+    assert t.rmspe_pct_std["ANN"] == pytest.approx(np.sqrt(2.0))
+    assert np.isnan(t.rmspe_pct_std["IDM"])
+    assert (t.seeds["ANN"], t.collision_rate_permille["ANN"]) == (2, 5.0)
+    assert t.follownet_model["ANN"] == "NN" and t.follownet_collision_rate_permille["ANN"] == 3.46
+
+
+def test_showcase_episode_is_the_hardest_braking_leader():
+    eps = synthetic_episodes(5, n_steps=200, seed=4)
+    speed = eps.leader_speed_mps.copy()
+    speed[3, 100:] -= 6.0  # a sudden 6 m/s drop of the leader, far beyond the others
+    hard = type(eps)(**{**eps.__dict__, "leader_speed_mps": speed})
+    assert showcase_episode(hard) == 3
