@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -102,6 +104,8 @@ def test_failed_prepare_leaves_the_old_cache(sources, tmp_path, monkeypatch):
 def test_rejections_are_reported_not_hidden(sources, tmp_path):
     (sources / "us101" / "train7.csv").write_text("a,b,c,d\n1,2,3\n")  # a NaN in row 1
     (sources / "us101" / "odd.csv").write_text("x,y\n1,2\n")
+    (sources / "copy" / "us101").mkdir(parents=True)  # same directory and file names
+    shutil.copy(sources / "us101" / "train2.csv", sources / "copy" / "us101" / "train2.csv")
     flipped = sources / "i80" / "i80_1600-1615_f77_l78_t0.csv"
     frame = pd.read_csv(sample_files.write_reconstructed(flipped))
     frame.assign(dv=-frame.dv).to_csv(flipped, index=False)
@@ -109,10 +113,15 @@ def test_rejections_are_reported_not_hidden(sources, tmp_path):
     report = prepared.report
     assert [i.file.endswith("train7.csv") for i in report.of_kind("rejected_pair")] == [True]
     assert [i.file.endswith("odd.csv") for i in report.of_kind("skipped_file")] == [True]
-    assert [i.file.endswith("f77_l78_t0.csv") for i in report.of_kind("rejected_file")] == [True]
+    rejected = {
+        Path(i.file).relative_to(sources).as_posix(): i for i in report.of_kind("rejected_file")
+    }
+    # Files load in sorted order, so the copy comes first and the second one is refused.
+    assert sorted(rejected) == ["i80/i80_1600-1615_f77_l78_t0.csv", "us101/train2.csv"]
+    assert "already loaded from" in rejected["us101/train2.csv"].message
     summary = format_summary(prepared)
     assert "rejected pairs: 1" in summary and "missing value (NaN)" in summary
-    assert "rejected files: 1" in summary and "dv is not v_follower - v_leader" in summary
+    assert "rejected files: 2" in summary and "dv is not v_follower - v_leader" in summary
     assert "skipped files: 1" in summary
     assert sum(len(prepared.split(n)) for n in ("train", "validation", "test")) == 10
 

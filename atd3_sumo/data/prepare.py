@@ -159,13 +159,23 @@ def _load_files(
         if f.layout is None:
             report.add("skipped_file", str(f.path), "unknown layout (first line not recognised)")
     loadable = [f for f in files if f.layout in LOADERS]
+    owner: dict[str, Path] = {}  # pair id -> file: a copy of a file would count twice
     for f in tqdm(loadable, desc="NGSIM files", unit="file", disable=not progress):
         try:
-            tables.append(LOADERS[f.layout](f.path, cfg, report))
+            table = LOADERS[f.layout](f.path, cfg, report)
+            clash = next((p for p in table["pair_id"].unique() if p in owner), None)
+            if clash is not None:
+                raise DataValidationError(
+                    f"{f.path}: pair {clash} was already loaded from {owner[clash]} "
+                    "(the same recording twice?)"
+                )
         except DataValidationError as exc:
             if cfg.on_invalid == "raise":
                 raise
             report.add("rejected_file", str(f.path), str(exc))
+            continue
+        owner.update(dict.fromkeys(table["pair_id"].unique(), f.path))
+        tables.append(table)
     return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=[*PAIR_COLUMNS])
 
 
