@@ -1,0 +1,124 @@
+"""`atd3-sumo run | demo | zones`: learned drivers in SUMO scenarios (headless, libsumo)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from atd3_sumo.sumo.scenario import NETWORKS_DIR
+
+SHIPPED_POLICY = NETWORKS_DIR.parent / "policies" / "atd3_ngsim.pt"
+DEMO_SCENARIO = "highway"
+
+
+def _share(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"share {value} is outside [0, 1]")
+    return value
+
+
+def _policy(path: str | None):
+    from atd3_sumo.policy_file import load_policy
+
+    p = Path(path) if path else SHIPPED_POLICY
+    if not p.is_file():
+        hint = ("the shipped policy is trained with `atd3-sumo learn` (see the README) and "
+                f"saved as {SHIPPED_POLICY}" if path is None else "check the path")
+        raise FileNotFoundError(f"policy file {p} does not exist: {hint}")
+    return load_policy(p)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", help=f"policy file (default: {SHIPPED_POLICY})")
+    p.add_argument("--share", type=_share, help="share of learned drivers (default: the "
+                   "scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="SUMO and distraction seed (default 0)")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--csv", action="store_true", help="traces as CSV instead of Parquet")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _run_config(args):
+    from atd3_sumo.sumo.runner import RunConfig
+
+    return RunConfig(seed=args.seed, share=args.share, duration_s=args.duration, csv=args.csv,
+                     progress=not args.no_progress)
+
+
+def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None) -> dict:
+    """Run a scenario (a replay scenario with its recorded leader) and return its summary."""
+    from atd3_sumo.sumo.replay import ReplayHook, load_replay_episode
+    from atd3_sumo.sumo.runner import run_scenario
+    from atd3_sumo.sumo.scenario import load_scenario
+
+    scenario = load_scenario(scenario_name)
+    hook = None
+    if scenario.replay:
+        hook = ReplayHook(scenario, load_replay_episode(scenario, episode), policy.history_steps)
+        cfg = replace(cfg, duration_s=hook.duration_s)
+    elif episode:
+        raise ValueError(f"--episode applies to replay scenarios; {scenario.name} is not one")
+    return run_scenario(scenario, policy, out, cfg, hook)
+
+
+def _print(summary: dict, out: Path) -> None:
+    shown = {k: v for k, v in summary.items() if k != "run_config"}
+    print(json.dumps(shown, indent=2))
+    print(f"outputs in {out}")
+
+
+def cmd_run(args) -> int:
+    summary = run_one(args.scenario, _policy(args.policy), Path(args.out), _run_config(args),
+                      args.episode)
+    _print(summary, Path(args.out))
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from atd3_sumo.sumo.runner import RunConfig
+
+    summary = run_one(DEMO_SCENARIO, _policy(None), Path(args.out), RunConfig(seed=args.seed))
+    _print(summary, Path(args.out))
+    return 0
+
+
+def cmd_zones(args) -> int:
+    from atd3_sumo.sumo.scenario import load_scenario
+    from atd3_sumo.sumo.zones import PlacementConfig, placement_study
+
+    cfg = PlacementConfig(offsets_s=tuple(args.offsets), include_no_zone=not args.no_reference,
+                          run=replace(_run_config(args), progress=False))
+    table = placement_study(load_scenario(args.scenario), _policy(args.policy), args.out, cfg)
+    print(table.to_string(index=False))
+    print(f"report in {Path(args.out) / 'placement.md'}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add the run, demo and zones commands."""
+    p = subparsers.add_parser("run", help="run a SUMO scenario headless with learned drivers")
+    p.add_argument("scenario", help="shipped scenario name (highway, ring, ngsim_replay) or a "
+                   "scenario folder / scenario.json")
+    p.add_argument("--out", required=True, help="output folder (replaced when the run is done)")
+    p.add_argument("--episode", help="replay scenarios: NGSIM pair file to replay")
+    _common(p)
+    p.set_defaults(func=cmd_run)
+
+    p = subparsers.add_parser("demo", help="the shipped policy on the shipped highway scenario")
+    p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.set_defaults(func=cmd_demo)
+
+    p = subparsers.add_parser("zones", help="compare deceleration-zone placements upstream "
+                              "of the scenario's hotspot")
+    p.add_argument("scenario", help="scenario with a hotspot and a zone (e.g. highway)")
+    p.add_argument("--offsets", type=float, nargs="+", default=[0.3, 2.0, 5.0, 10.0],
+                   help="zone end before the hotspot, seconds of driving at the zone speed "
+                   "(default 0.3 2 5 10; 0.3 is the paper's advice)")
+    p.add_argument("--no-reference", action="store_true", help="skip the run without a zone")
+    p.add_argument("--out", required=True, help="output folder")
+    _common(p)
+    p.set_defaults(func=cmd_zones)
