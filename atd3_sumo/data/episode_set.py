@@ -34,7 +34,8 @@ class EpisodeSet:
     gap_m: np.ndarray
     """Bumper-to-bumper gap (leader rear minus follower front), m, (N, L)."""
     accel_mps2: np.ndarray
-    """Follower acceleration as recorded by the source, m/s², (N, L)."""
+    """Follower acceleration, m/s², (N, L): recorded where the source has it, else the
+    forward difference of speed (the pair table's accel_source column says which)."""
     position_m: np.ndarray
     """Follower front-bumper position along the road, m, (N, L)."""
     leader_position_m: np.ndarray
