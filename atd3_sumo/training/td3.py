@@ -31,7 +31,7 @@ from atd3_sumo.envs.batched_replay import BatchedReplay
 from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.models.critic import Critic
-from atd3_sumo.observation import ObsNormalizer, make_observation
+from atd3_sumo.observation import HISTORY_STEPS, ObsNormalizer, make_observation
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.training.replay_buffer import ReplayBuffer
 
@@ -232,7 +232,9 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
     t_start = time.perf_counter()
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    T = config.actor.history_steps
+    # Every model is warmed up on the same observed rows and judged on the same simulated
+    # ones, whatever its own history (DDPG reads only the newest observation).
+    T = max(HISTORY_STEPS, config.actor.history_steps)
     bounds = (config.actor.accel_min_mps2, config.actor.accel_max_mps2)
     agent = TD3Agent(config, fit_normalizer(train))
     buffer = ReplayBuffer(config.buffer_size, T)
