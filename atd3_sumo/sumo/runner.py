@@ -176,7 +176,8 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration) ->
                       disable=not cfg.progress, mininterval=1.0):
             hook.before_step(k)
             libsumo.simulationStep()
-            t = libsumo.simulation.getTime()
+            # getTime() has moved on to the next step; FCD labels this state one step earlier
+            t = round(libsumo.simulation.getTime() - DT_S, 6)
             for vid in libsumo.simulation.getDepartedIDList():
                 departed += 1
                 learned += libsumo.vehicle.getTypeID(vid) == LEARNED_TYPE

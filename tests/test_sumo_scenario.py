@@ -1,0 +1,114 @@
+"""Scenario files, zone limits, fail-safes and the glance process (no SUMO run needed)."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from atd3_sumo.sumo.distraction import GlanceProcess
+from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes
+from atd3_sumo.sumo.geometry import Corridor
+from atd3_sumo.sumo.scenario import (
+    NETWORKS_DIR,
+    AdSegment,
+    DecelerationZone,
+    ScenarioError,
+    load_scenario,
+    zone_speed_limit_mps,
+)
+
+
+@pytest.mark.parametrize("name", ["highway", "ring", "ngsim_replay"])
+def test_shipped_scenarios_load(name):
+    s = load_scenario(name)
+    assert s.net_path.is_file()
+    assert (s.directory / f"{name}.sumocfg").is_file()
+    assert Corridor.of(s).total_m > 0
+
+
+def test_highway_is_first_class_data():
+    s = load_scenario("highway")
+    corridor = Corridor.of(s)
+    assert s.hotspot.kind == "merge"
+    assert corridor.dead_end_lanes == {"B_C_0"}  # the acceleration lane
+    # the zone ends 0.3 s of driving at zone speed before the hotspot (the paper's advice)
+    z = s.zones[0]
+    assert s.hotspot.position_m - z.end_m == pytest.approx(0.3 * z.speed_mps, abs=0.01)
+
+
+def _copy(tmp_path, edit):
+    d = tmp_path / "hw"
+    shutil.copytree(NETWORKS_DIR / "highway", d)
+    raw = json.loads((d / "scenario.json").read_text())
+    edit(raw)
+    (d / "scenario.json").write_text(json.dumps(raw))
+    return d
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda r: r.update(zonez=[]), "unknown keys"),
+    (lambda r: r.update(learned_share=1.5), "outside"),
+    (lambda r: r["zones"][0].update(speed_mps=-1), "positive"),
+    (lambda r: r["flows"][0].update(route="nowhere"), "unknown route"),
+    (lambda r: r.update(network="missing.net.xml"), "build it"),
+    (lambda r: r["ad_segments"][0].update(glance_rate=2), "unknown keys"),
+])
+def test_bad_scenarios_are_refused(tmp_path, edit, message):
+    with pytest.raises(ScenarioError, match=message):
+        load_scenario(_copy(tmp_path, edit))
+
+
+def test_bad_json_and_unknown_name(tmp_path):
+    (tmp_path / "scenario.json").write_text("{not json")
+    with pytest.raises(ScenarioError, match="not valid JSON"):
+        load_scenario(tmp_path)
+    with pytest.raises(ScenarioError, match="shipped scenarios"):
+        load_scenario("no_such_scenario")
+
+
+def test_zone_limit_has_a_braking_envelope():
+    z = DecelerationZone(start_m=1000, length_m=200, speed_mps=20, approach_decel_mps2=1.5)
+    assert zone_speed_limit_mps([z], 1100) == 20
+    assert math.isinf(zone_speed_limit_mps([z], 1200))  # downstream
+    assert math.isinf(zone_speed_limit_mps([z], math.nan))  # off the main line
+    assert zone_speed_limit_mps([z], 900) == pytest.approx(math.sqrt(400 + 2 * 1.5 * 100))
+
+
+def test_failsafes_name_their_reason():
+    cfg = FailSafeConfig()
+    applied, reason = apply_failsafes(
+        accel_mps2=[1.0, 2.0, 1.0, 0.5, -3.0],
+        speed_mps=[20.0, 27.7, 20.0, 20.0, 0.1],
+        gap_m=[50.0, 80.0, 80.0, 1.0, 10.0],
+        leader_speed_mps=[20.0, 27.7, 20.0, 5.0, 0.0],
+        lane_limit_mps=[30.0, 27.78, 30.0, 30.0, 30.0],
+        zone_limit_mps=[np.inf, np.inf, 19.0, np.inf, np.inf],
+        dt_s=0.1, cfg=cfg)
+    assert list(reason) == ["", "speed_limit", "zone_limit", "safe_speed", ""]
+    assert applied[0] == 1.0
+    assert 27.7 + applied[1] * 0.1 == pytest.approx(27.78)
+    assert applied[2] == -cfg.limit_decel_mps2  # a limit never asks for emergency braking
+    assert applied[3] == -cfg.emergency_decel_mps2
+    assert applied[4] == pytest.approx(-1.0)  # no reversing, not an intervention
+
+
+def test_glances_match_the_literature_defaults():
+    """A full passage draws glances_per_passage glances of mean glance_mean_s (Beijer 2004)."""
+    ad = AdSegment(start_m=0, length_m=300)
+    proc = GlanceProcess([ad], dt_s=0.1, seed=7)
+    steps_glancing, speed = 0, 25.0
+    for vid in range(2000):
+        x = 0.0
+        while x < ad.end_m:
+            steps_glancing += proc.update(str(vid), x, speed)
+            x += speed * 0.1
+    per_passage = proc.glances_started / 2000
+    assert per_passage == pytest.approx(ad.glances_per_passage, rel=0.1)
+    # durations round up to whole steps (+0.05 s on average); glances cut by the segment end
+    # do not count fully, so the measured mean sits a little under mean + 0.05 s
+    mean_s = steps_glancing * 0.1 / proc.glances_started
+    assert 0.45 < mean_s < ad.glance_mean_s + 0.1
