@@ -22,7 +22,8 @@ prepare: $(STAMP)
 	$(VENV)/bin/atd3-sumo data prepare
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	# every test, the slow (training, longer SUMO) ones included; a plain `pytest` skips those
+	$(PY) -m pytest -q -m 'slow or not slow'
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check atd3_sumo tests benchmarks
