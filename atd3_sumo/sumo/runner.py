@@ -161,6 +161,12 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration) ->
                           corridor.edge_length_m)
     caps = MaxSpeedCaps(scenario.zones)
     steps = int(round(duration / DT_S))
+    import torch
+
+    # One batch of a few hundred drivers per step: intra-op threads only add hand-off cost
+    # (measured 16 ms vs 0.3 ms a pass for 100 drivers on a busy 2-core machine).
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     libsumo.start(sumo_command(scenario, demand, staging, cfg, duration) + hook.sumo_args())
     wall0 = time.perf_counter()
     try:
@@ -188,6 +194,7 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration) ->
         wall = time.perf_counter() - wall0
     finally:
         libsumo.close()
+        torch.set_num_threads(threads)
     trace = recorder.frame()
     write_table(trace, staging / "traces", cfg.csv)
     conflicts = read_ssm_conflicts(staging / "ssm.xml")
