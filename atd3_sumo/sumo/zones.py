@@ -122,13 +122,13 @@ def _plot(table: pd.DataFrame, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-    labels = table["placement"]
+    x = range(len(table))
     for ax, col, title in zip(axes, ("drac_over_3_conflicts", "min_ttc_s", "hotspot_last3_mass"),
                               ("conflicts with DRAC > 3 m/s²", "min TTC (s)",
                                "attention mass on last 3 steps at hotspot"), strict=True):
-        ax.bar(labels, pd.to_numeric(table[col], errors="coerce"), color="tab:blue")
-        ax.set_title(title, fontsize=9)
-        ax.tick_params(axis="x", rotation=45, labelsize=8)
+        ax.bar(x, pd.to_numeric(table[col], errors="coerce"), color="tab:blue")
+        ax.set_xticks(list(x), table["placement"], rotation=45, fontsize=8)
+        ax.set_title(title, fontsize=9)  # an empty panel: no run had such a conflict
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
