@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 FEATURES = ("speed_mps", "dv_mps", "gap_m")
 """Observation features, in order: follower speed, leader minus follower speed, net gap."""
@@ -21,8 +22,13 @@ HISTORY_STEPS = 10
 """T: observations in a state (1 s reaction time at 0.1 s steps)."""
 
 
-def make_observation(speed_mps, leader_speed_mps, gap_m) -> np.ndarray:
-    """Stack (V_F, V_L - V_F, ΔS) into observations of shape (..., 3), float32."""
+def make_observation(speed_mps, leader_speed_mps, gap_m):
+    """Stack (V_F, V_L - V_F, ΔS) into observations of shape (..., 3), float32.
+
+    Torch tensors in give a (differentiable) tensor out; anything else gives numpy.
+    """
+    if isinstance(speed_mps, torch.Tensor):
+        return torch.stack([speed_mps, leader_speed_mps - speed_mps, gap_m], dim=-1)
     speed = np.asarray(speed_mps, dtype=np.float64)
     obs = np.stack(
         [speed, np.asarray(leader_speed_mps, dtype=np.float64) - speed, np.asarray(gap_m)],

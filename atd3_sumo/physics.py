@@ -28,9 +28,10 @@ def kinematic_step(
 
     V_F' = max(V_F + a dt, 0)  (a stopped car does not reverse);
     ΔV' = V_L' - V_F';  ΔS' = ΔS + (ΔV + ΔV')/2 · dt  (trapezoid, as SUMO's ballistic update).
-    Returns (speed', gap', dv') in m/s, m, m/s.
+    Returns (speed', gap', dv') in m/s, m, m/s. Works on numpy arrays and on torch tensors
+    (differentiably), so closed-loop training and evaluation share this one update.
     """
-    speed_next = np.maximum(speed_mps + accel_mps2 * dt_s, 0.0)
+    speed_next = (speed_mps + accel_mps2 * dt_s).clip(min=0.0)
     dv_next = leader_speed_next_mps - speed_next
     gap_next = gap_m + 0.5 * (dv_mps + dv_next) * dt_s
     return speed_next, gap_next, dv_next
