@@ -18,6 +18,7 @@ from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.models.actors import build_actor
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams, idm_accel
+from atd3_sumo.policy_file import Policy
 from atd3_sumo.training import idm_calibration
 from atd3_sumo.training.idm_calibration import (
     IDM_BOUNDS,
@@ -30,8 +31,13 @@ from atd3_sumo.training.idm_calibration import (
     population_rmspe,
     unit_from_params,
 )
-from atd3_sumo.training.supervised import SupervisedConfig, decision_samples, train_supervised
-from atd3_sumo.training.td3 import TD3Config
+from atd3_sumo.training.supervised import (
+    SupervisedConfig,
+    decision_samples,
+    rollout_speed_loss,
+    train_supervised,
+)
+from atd3_sumo.training.td3 import TD3Config, fit_normalizer
 
 TRUE_IDM = IDMParams(desired_speed_mps=22.0, time_headway_s=1.0, min_gap_m=3.0,
                      max_accel_mps2=1.6, comfort_decel_mps2=2.0, delta=4.0)
@@ -97,12 +103,13 @@ def test_decision_samples_replay_the_observed_speed(tiny_split):
                                atol=1e-4)
 
 
-@pytest.mark.parametrize("method", [m for m in METHODS if m in SUPERVISED_ACTORS or m in RL_ACTORS])
+@pytest.mark.parametrize("method", [m for m in METHODS
+                                    if m in SUPERVISED_ACTORS or m in RL_ACTORS])
 def test_every_network_method_maps_states_to_one_accel_each(method):
     cfg = method_config(BenchmarkConfig(), method, seed=0)
     spec = cfg.actor
     assert spec.hidden_size == 100
-    arch, history = {**SUPERVISED_ACTORS, **RL_ACTORS}[method]
+    arch, history = {**SUPERVISED_ACTORS, **RL_ACTORS}[method][:2]
     assert (spec.architecture, spec.history_steps) == (arch, history)
     accel, beta = build_actor(spec)(torch.zeros(5, HISTORY_STEPS, 3))
     assert accel.shape == (5,)
@@ -123,8 +130,9 @@ def test_ddpg_is_a_configuration_of_the_td3_base():
 
 @pytest.mark.parametrize("method", list(SUPERVISED_ACTORS))
 def test_supervised_training_is_seeded_and_keeps_its_best_epoch(method, tiny_split):
-    cfg = replace(method_config(BenchmarkConfig(), method, seed=1),
-                  epochs=2, max_batches_per_epoch=3)
+    cfg = replace(method_config(BenchmarkConfig(), method, seed=1), epochs=2,
+                  max_batches_per_epoch=3, rollout_batches_per_epoch=2, rollout_steps=20,
+                  batch_size=16)
     a, b = (train_supervised(cfg, tiny_split, tiny_split) for _ in range(2))
     for pa, pb in zip(a.policy.actor.parameters(), b.policy.actor.parameters(), strict=True):
         assert torch.equal(pa, pb)
@@ -139,3 +147,27 @@ def test_supervised_fit_lowers_the_acceleration_error(tiny_split):
                            batch_size=64)
     history = train_supervised(cfg, tiny_split, tiny_split).history
     assert history[-1]["train_mse_m2ps4"] < history[0]["train_mse_m2ps4"]
+
+
+def test_closed_loop_training_lowers_the_rollout_error(tiny_split):
+    cfg = SupervisedConfig(mode="closed_loop", epochs=3, rollout_steps=30, batch_size=16,
+                           rollout_batches_per_epoch=6, patience_epochs=3)
+    history = train_supervised(cfg, tiny_split, tiny_split).history
+    assert history[-1]["train_rollout_rmspe2"] < history[0]["train_rollout_rmspe2"]
+
+
+def test_rollout_loss_is_the_closed_loop_rmspe_squared(tiny_split):
+    """The differentiable rollout and the numpy replay are the same simulation."""
+    spec = replace(SupervisedConfig().actor, hidden_size=8)
+    torch.manual_seed(0)
+    policy = Policy(build_actor(spec), spec, fit_normalizer(tiny_split))
+    as_tensor = [torch.as_tensor(np.asarray(a, dtype=np.float32)) for a in
+                 (tiny_split.speed_mps, tiny_split.leader_speed_mps, tiny_split.gap_m)]
+    loss = rollout_speed_loss(policy.actor, policy.normalizer, *as_tensor, HISTORY_STEPS,
+                              tiny_split.dt_s)
+    assert float(loss) ** 0.5 == pytest.approx(evaluate(policy, tiny_split).rmspe, rel=1e-4)
+
+
+def test_unknown_supervised_mode_is_refused():
+    with pytest.raises(ValueError, match="mode"):
+        SupervisedConfig(mode="sideways")

@@ -10,7 +10,8 @@ Methods (hidden size 100, inputs (V_F, ΔV, ΔS) in SI units, as ATD3):
 - IDM: calibrated by a genetic algorithm (the paper's choice); IDM-CMA: by CMA-ES, beside it;
 - ANN / ANNRT: one hidden layer over the current / last 10 observations, supervised;
 - RNN: a GRU over the last 10 observations, supervised (the paper's table calls it RNN);
-- Attn: the ATD3 actor network, supervised;
+- Attn: the ATD3 actor network, supervised; Attn-CL: the same network trained on
+  closed-loop rollouts (differentiable replay), ours;
 - DDPG / DDPGRT: the TD3 trainer configured as DDPG (one critic, no policy delay, no target
   smoothing) with the MLP actor over 1 / 10 observations;
 - ATD3: the TD3 trainer with the attention actor.
@@ -50,8 +51,9 @@ from atd3_sumo.training.supervised import SupervisedConfig, train_supervised
 from atd3_sumo.training.td3 import TD3Config, train_td3
 
 IDM_METHODS = ("IDM", "IDM-CMA")
-METHODS = ("IDM", "IDM-CMA", "ANN", "ANNRT", "RNN", "Attn", "DDPG", "DDPGRT", "ATD3")
-"""Table rows, in the paper's order; IDM-CMA is ours, beside the paper's GA-calibrated IDM."""
+METHODS = ("IDM", "IDM-CMA", "ANN", "ANNRT", "RNN", "Attn", "Attn-CL", "DDPG", "DDPGRT", "ATD3")
+"""Table rows, in the paper's order; IDM-CMA (IDM by CMA-ES) and Attn-CL (the attention
+network trained on closed-loop rollouts) are ours, beside the paper's methods."""
 PAPER_RMSPE_PCT = {"IDM": 13.28, "ANN": 9.04, "ANNRT": 8.56, "RNN": 8.50, "Attn": 8.09,
                    "DDPG": 8.10, "DDPGRT": 7.82, "ATD3": 7.55}
 """Table 1 of Fu, Gao & Wu (NGSIM), RMSPE of speed, %."""
@@ -59,9 +61,12 @@ FOLLOWNET = {"IDM": ("IDM", 54.97, None), "ANN": ("NN", 29.00, 3.46),
              "RNN": ("LSTM", 23.86, 17.30), "DDPG": ("DDPG", 46.93, None)}
 """FollowNet (Chen et al. 2023) on NGSIM, by our closest method: (their model, spacing MSE
 m², collision rate ‰ or None where not reported)."""
-SUPERVISED_ACTORS = {"ANN": ("mlp", 1), "ANNRT": ("mlp", HISTORY_STEPS),
-                     "RNN": ("gru", HISTORY_STEPS), "Attn": ("attention", HISTORY_STEPS)}
-"""Supervised methods: (actor architecture, observations read)."""
+SUPERVISED_ACTORS = {"ANN": ("mlp", 1, "open_loop"),
+                     "ANNRT": ("mlp", HISTORY_STEPS, "open_loop"),
+                     "RNN": ("gru", HISTORY_STEPS, "open_loop"),
+                     "Attn": ("attention", HISTORY_STEPS, "open_loop"),
+                     "Attn-CL": ("attention", HISTORY_STEPS, "closed_loop")}
+"""Supervised methods: (actor architecture, observations read, training mode)."""
 RL_ACTORS = {"DDPG": ("mlp", 1), "DDPGRT": ("mlp", HISTORY_STEPS),
              "ATD3": ("attention", HISTORY_STEPS)}
 """Methods trained by the TD3 code: (actor architecture, observations read)."""
@@ -102,7 +107,8 @@ class BenchmarkConfig:
             seeds=1,
             ga=GAConfig(population=6, generations=2),
             cma=CMAConfig(population=6, iterations=2),
-            supervised=SupervisedConfig(epochs=2, max_batches_per_epoch=5),
+            supervised=SupervisedConfig(epochs=2, max_batches_per_epoch=5,
+                                        rollout_batches_per_epoch=2, rollout_steps=20),
             td3=TD3Config(epochs=2, cycles_per_epoch=3, env_batch=8, updates_per_cycle=2,
                           batch_size=16),
             max_train_episodes=8,
@@ -118,9 +124,9 @@ def method_config(config: BenchmarkConfig, method: str, seed: int):
     if method == "IDM-CMA":
         return replace(config.cma, seed=seed)
     if method in SUPERVISED_ACTORS:
-        arch, history = SUPERVISED_ACTORS[method]
+        arch, history, mode = SUPERVISED_ACTORS[method]
         actor = replace(config.supervised.actor, architecture=arch, history_steps=history)
-        return replace(config.supervised, actor=actor, seed=seed)
+        return replace(config.supervised, actor=actor, seed=seed, mode=mode)
     arch, history = RL_ACTORS[method]
     td3 = replace(config.td3, actor=replace(config.td3.actor, architecture=arch,
                                             history_steps=history), seed=seed)

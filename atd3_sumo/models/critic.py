@@ -14,25 +14,20 @@ class Critic(nn.Module):
     Each critic owns all of its layers (the authors' code let its second critic reuse the
     first critic's action layer, which couples the twins TD3 needs independent).
     The action enters divided by ``accel_scale_mps2`` so that it is O(1) like the state.
-    ``n_extras`` privileged features (normalised) may be appended for an asymmetric critic.
     """
 
-    def __init__(self, history_steps: int, hidden_size: int = 100, accel_scale_mps2: float = 3.5,
-                 n_extras: int = 0):
+    def __init__(self, history_steps: int, hidden_size: int = 100, accel_scale_mps2: float = 3.5):
         super().__init__()
         self.history_steps = history_steps
         self.accel_scale_mps2 = accel_scale_mps2
         self.net = nn.Sequential(
-            nn.Linear(history_steps * N_FEATURES + n_extras + 1, hidden_size), nn.ReLU(),
+            nn.Linear(history_steps * N_FEATURES + 1, hidden_size), nn.ReLU(),
             nn.Linear(hidden_size, hidden_size), nn.ReLU(),
             nn.Linear(hidden_size, 1),
         )
 
-    def forward(self, states: torch.Tensor, accel_mps2: torch.Tensor,
-                extras: torch.Tensor | None = None) -> torch.Tensor:
-        """Q values, shape (B,). ``extras`` (B, n_extras): critic-only features, if any."""
-        parts = [states[:, -self.history_steps :].flatten(1),
-                 (accel_mps2 / self.accel_scale_mps2).reshape(-1, 1)]
-        if extras is not None:
-            parts.append(extras)
-        return self.net(torch.cat(parts, dim=-1)).squeeze(-1)
+    def forward(self, states: torch.Tensor, accel_mps2: torch.Tensor) -> torch.Tensor:
+        """Q values, shape (B,)."""
+        x = states[:, -self.history_steps :].flatten(1)
+        a = (accel_mps2 / self.accel_scale_mps2).reshape(-1, 1)
+        return self.net(torch.cat([x, a], dim=-1)).squeeze(-1)

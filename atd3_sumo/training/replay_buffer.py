@@ -1,8 +1,4 @@
-"""Fixed-size circular replay buffer of (s, a, r, s', terminal) transitions (numpy storage).
-
-With a privileged critic each transition also carries ``extras`` and ``next_extras``:
-information the critic may see and the actor never does (see TD3Config.privileged_critic).
-"""
+"""Fixed-size circular replay buffer of (s, a, r, s', terminal) transitions (numpy storage)."""
 
 from __future__ import annotations
 
@@ -25,46 +21,35 @@ class Batch(NamedTuple):
     """(B, T, 3)."""
     terminals: torch.Tensor
     """(B,), 1.0 where the transition ended in a collision."""
-    extras: torch.Tensor
-    """(B, E) critic-only features at s (E = 0 without a privileged critic)."""
-    next_extras: torch.Tensor
-    """(B, E) critic-only features at s'."""
 
 
 class ReplayBuffer:
     """Circular queue: when full, the oldest transitions are overwritten."""
 
-    def __init__(self, capacity: int, history: int, n_features: int = 3, n_extras: int = 0):
+    def __init__(self, capacity: int, history: int, n_features: int = 3):
         if capacity < 1:
             raise ValueError("replay buffer capacity must be positive")
         self.capacity = int(capacity)
-        state = (capacity, history, n_features)
-        self._arrays = {
-            "states": np.zeros(state, dtype=np.float32),
-            "actions": np.zeros(capacity, dtype=np.float32),
-            "rewards": np.zeros(capacity, dtype=np.float32),
-            "next_states": np.zeros(state, dtype=np.float32),
-            "terminals": np.zeros(capacity, dtype=np.float32),
-            "extras": np.zeros((capacity, n_extras), dtype=np.float32),
-            "next_extras": np.zeros((capacity, n_extras), dtype=np.float32),
-        }
+        self.states = np.zeros((capacity, history, n_features), dtype=np.float32)
+        self.next_states = np.zeros_like(self.states)
+        self.actions = np.zeros(capacity, dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.terminals = np.zeros(capacity, dtype=np.float32)
         self.cursor = 0
         self.size = 0
 
     def __len__(self) -> int:
         return self.size
 
-    def add(self, states, actions, rewards, next_states, terminals, extras=None,
-            next_extras=None) -> None:
+    def add(self, states, actions, rewards, next_states, terminals) -> None:
         """Append a batch of n transitions (n may exceed the free space: it wraps around)."""
         n = len(actions)
         idx = (self.cursor + np.arange(n)) % self.capacity
-        given = {"states": states, "actions": actions, "rewards": rewards,
-                 "next_states": next_states, "terminals": terminals,
-                 "extras": extras, "next_extras": next_extras}
-        for name, values in given.items():
-            if values is not None:
-                self._arrays[name][idx] = values
+        self.states[idx] = states
+        self.actions[idx] = actions
+        self.rewards[idx] = rewards
+        self.next_states[idx] = next_states
+        self.terminals[idx] = terminals
         self.cursor = int((self.cursor + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))
 
@@ -73,19 +58,21 @@ class ReplayBuffer:
         if self.size == 0:
             raise RuntimeError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, self.size, size=batch_size)
-        return Batch(**{k: torch.from_numpy(a[idx]) for k, a in self._arrays.items()})
+        return Batch(*(torch.from_numpy(a[idx]) for a in
+                       (self.states, self.actions, self.rewards, self.next_states, self.terminals)))
 
     def state_dict(self) -> dict:
         """Contents for a resumable checkpoint."""
         n = self.size
         return {"capacity": self.capacity, "cursor": self.cursor, "size": n,
-                **{k: torch.from_numpy(a[:n].copy()) for k, a in self._arrays.items()}}
+                **{k: torch.from_numpy(getattr(self, k)[:n].copy())
+                   for k in ("states", "actions", "rewards", "next_states", "terminals")}}
 
     def load_state_dict(self, d: dict) -> None:
         """Restore :meth:`state_dict` output."""
         if d["capacity"] != self.capacity:
             raise ValueError(f"buffer capacity {d['capacity']} != {self.capacity}")
         n = d["size"]
-        for k, a in self._arrays.items():
-            a[:n] = d[k].numpy()
+        for k in ("states", "actions", "rewards", "next_states", "terminals"):
+            getattr(self, k)[:n] = d[k].numpy()
         self.cursor, self.size = d["cursor"], n

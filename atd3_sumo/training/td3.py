@@ -74,9 +74,6 @@ class TD3Config:
     """Training episodes driven in lockstep: one cycle steps each once (200 samples)."""
     updates_per_cycle: int = 20
     """Critic updates per cycle."""
-    privileged_critic: bool = False
-    """Critics also see the recorded observations at t and t+1 (what the reward compares
-    with); the actor never does, so deployment is unchanged (asymmetric actor-critic)."""
     seed: int = 0
     """Seeds numpy and torch: the same seed gives the same policy."""
 
@@ -129,9 +126,8 @@ class TD3Agent:
         spec = config.actor
         self.actor = build_actor(spec)
         scale = max(abs(spec.accel_min_mps2), spec.accel_max_mps2)
-        self.n_extras = PRIVILEGED_FEATURES if config.privileged_critic else 0
         self.critics = nn.ModuleList(
-            Critic(spec.history_steps, config.critic_hidden_size, scale, self.n_extras)
+            Critic(spec.history_steps, config.critic_hidden_size, scale)
             for _ in range(config.n_critics)
         )
         self.actor_target = copy.deepcopy(self.actor)
@@ -147,11 +143,6 @@ class TD3Agent:
     def _norm(self, states: torch.Tensor) -> torch.Tensor:
         return (states - self._mean) / self._std
 
-    def _norm_extras(self, extras: torch.Tensor) -> torch.Tensor | None:
-        if self.n_extras == 0:
-            return None
-        return self._norm(extras.reshape(len(extras), -1, 3)).flatten(1)
-
     def policy(self, metadata: dict | None = None) -> Policy:
         """The current actor as a deployable policy (a copy: training may go on)."""
         return Policy(copy.deepcopy(self.actor), self.config.actor, self.normalizer,
@@ -162,24 +153,22 @@ class TD3Agent:
         c = self.config
         lo, hi = c.actor.accel_min_mps2, c.actor.accel_max_mps2
         s, s_next = self._norm(batch.states), self._norm(batch.next_states)
-        e, e_next = self._norm_extras(batch.extras), self._norm_extras(batch.next_extras)
         with torch.no_grad():
             a_next, _ = self.actor_target(s_next)
             if c.target_noise_std_mps2 > 0:
                 noise = (torch.randn_like(a_next) * c.target_noise_std_mps2).clamp(
                     -c.target_noise_clip_mps2, c.target_noise_clip_mps2)
                 a_next = (a_next + noise).clamp(lo, hi)
-            q_next = torch.stack([q(s_next, a_next, e_next) for q in self.critics_target]
-                                 ).min(dim=0).values
+            q_next = torch.stack([q(s_next, a_next) for q in self.critics_target]).min(dim=0).values
             target = batch.rewards + c.gamma * (1.0 - batch.terminals) * q_next
-        critic_loss = sum(((q(s, batch.actions, e) - target) ** 2).mean() for q in self.critics)
+        critic_loss = sum(((q(s, batch.actions) - target) ** 2).mean() for q in self.critics)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
         self.n_updates += 1
         out = {"critic_loss": critic_loss.item() / c.n_critics}
         if self.n_updates % c.policy_delay == 0:
-            actor_loss = -self.critics[0](s, self.actor(s)[0], e).mean()
+            actor_loss = -self.critics[0](s, self.actor(s)[0]).mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()
@@ -207,20 +196,6 @@ class TD3Agent:
                      "critic_opt"):
             getattr(self, name).load_state_dict(d[name])
         self.n_updates = int(d["n_updates"])
-
-
-PRIVILEGED_FEATURES = 6
-"""Critic-only features: the recorded observation at t and at t+1."""
-
-
-def recorded_extras(episodes: EpisodeSet) -> np.ndarray:
-    """Privileged critic features at every row k: recorded obs k and k+1, (N, L, 6), SI.
-
-    The last row repeats its observation: no transition reads past it but the bootstrap.
-    """
-    obs = make_observation(episodes.speed_mps, episodes.leader_speed_mps, episodes.gap_m)
-    ahead = np.concatenate([obs[:, 1:], obs[:, -1:]], axis=1)
-    return np.concatenate([obs, ahead], axis=-1)
 
 
 def fit_normalizer(episodes: EpisodeSet) -> ObsNormalizer:
@@ -262,7 +237,7 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
     T = max(HISTORY_STEPS, config.actor.history_steps)
     bounds = (config.actor.accel_min_mps2, config.actor.accel_max_mps2)
     agent = TD3Agent(config, fit_normalizer(train))
-    buffer = ReplayBuffer(config.buffer_size, T, n_extras=agent.n_extras)
+    buffer = ReplayBuffer(config.buffer_size, T)
     history: list[dict] = []
     best = {"rmspe": np.inf, "actor": copy.deepcopy(agent.actor.state_dict()), "epoch": -1}
     env, state = None, None
@@ -292,25 +267,19 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
         if env is None:
             env = new_env()
             state = env.reset()
-        recorded = recorded_extras(env.episodes) if agent.n_extras else None
         for _ in range(config.cycles_per_epoch):
             with torch.no_grad():
                 accel = agent.actor(agent._norm(torch.from_numpy(state)))[0].numpy()
             accel = np.clip(accel + rng.normal(0.0, config.exploration_noise_std_mps2,
                                                accel.shape), *bounds)
             alive = ~env.terminated
-            k = env.k
             next_state, reward, terminated, truncated = env.step(accel)
-            extras = (None, None)
-            if agent.n_extras:
-                extras = (recorded[alive, k], recorded[alive, k + 1])
             buffer.add(state[alive], accel[alive], reward[alive], next_state[alive],
-                       terminated[alive].astype(np.float32), *extras)
+                       terminated[alive].astype(np.float32))
             state = next_state
             if truncated or terminated.all():
                 env = new_env()
                 state = env.reset()
-                recorded = recorded_extras(env.episodes) if agent.n_extras else None
             if len(buffer) >= config.batch_size:
                 for _ in range(config.updates_per_cycle):
                     for k, v in agent.update(buffer.sample(config.batch_size, rng)).items():
