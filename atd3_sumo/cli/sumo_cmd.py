@@ -25,7 +25,8 @@ def _policy(path: str | None):
 
     p = Path(path) if path else SHIPPED_POLICY
     if not p.is_file():
-        hint = ("the shipped policy is trained with `atd3-sumo learn` (see the README) and "
+        hint = ("the shipped policy is made by `atd3-sumo train --seed 0 --out DIR` (see the "
+                "README) and "
                 f"saved as {SHIPPED_POLICY}" if path is None else "check the path")
         raise FileNotFoundError(f"policy file {p} does not exist: {hint}")
     return load_policy(p)
