@@ -50,7 +50,7 @@ def _episodes(args):
 
 def _train(args) -> int:
     from atd3_sumo.data.prepare import load_split
-    from atd3_sumo.evaluation.report import evaluate_by_site, format_metrics
+    from atd3_sumo.evaluation.report import evaluate_by_site, format_metrics, model_card
     from atd3_sumo.training.td3 import TD3Config, train_td3, write_history
 
     config = TD3Config()
@@ -72,11 +72,12 @@ def _train(args) -> int:
     result.policy.save(args.out / "policy.pt")
     write_history(args.out / "history.jsonl", result.history)
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    (args.out / "model_card.md").write_text(model_card(result.policy, metrics))
     print(f"trained in {result.wall_s:.0f} s; best validation RMSPE "
           f"{100 * result.policy.metadata['val_rmspe']:.2f} % (epoch "
           f"{result.policy.metadata['best_epoch']})")
     print(format_metrics(metrics, "test split"))
-    print(f"wrote {args.out / 'policy.pt'}, history.jsonl, metrics.json")
+    print(f"wrote {args.out / 'policy.pt'}, history.jsonl, metrics.json, model_card.md")
     return 0
 
 

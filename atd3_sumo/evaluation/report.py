@@ -36,3 +36,31 @@ def format_metrics(metrics: dict, what: str) -> str:
         lines.append(f"  {site:10s} {m['drivers']:7d} {m['episodes']:8d} {100 * m['rmspe']:8.2f} "
                      f"{m['spacing_rmse_m']:14.2f} {m['collisions']:10d}")
     return "\n".join(lines)
+
+
+def model_card(policy: Policy, metrics: dict) -> str:
+    """A Markdown model card from a trained policy's metadata and its test metrics."""
+    md = policy.metadata
+    cfg = md.get("config", {})
+    spec = policy.spec
+    lines = [
+        f"# {md.get('trainer', 'policy').upper()} car-following policy",
+        "",
+        f"- architecture: {spec.architecture} actor, hidden {spec.hidden_size}, reads the last "
+        f"{spec.history_steps} observations (V_F m/s, ΔV = V_L - V_F m/s, bumper-to-bumper gap "
+        f"m), {policy.dt_s} s steps",
+        f"- acceleration bounds: [{spec.accel_min_mps2}, {spec.accel_max_mps2}] m/s²",
+        f"- input normalisation: mean {[round(x, 3) for x in policy.normalizer.mean]}, "
+        f"std {[round(x, 3) for x in policy.normalizer.std]}",
+        f"- training data digest: `{md.get('train_digest', 'n/a')}`",
+        f"- seed {cfg.get('seed', 'n/a')}; {cfg.get('epochs', 'n/a')} epochs; best validation "
+        f"epoch {md.get('best_epoch', 'n/a')} "
+        f"(RMSPE {100 * md.get('val_rmspe', float('nan')):.2f} %)",
+        f"- training wall time: {md.get('train_wall_s', float('nan')):.0f} s "
+        f"(one CPU thread)",
+        f"- code version: {md.get('code_version', 'n/a')}",
+    ]
+    lines += ["", "## Closed-loop test metrics", "",
+              "Warm-up on 10 observed steps, then 400 simulated steps with only the leader "
+              "replayed.", "", format_metrics(metrics, "the test split"), ""]
+    return "\n".join(lines)

@@ -1,0 +1,72 @@
+"""`train`, `evaluate` and `attention` end to end on a small real cache."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from atd3_sumo.cli import main
+from atd3_sumo.data.paths import default_source_dir
+from atd3_sumo.data.prepare import prepare
+from atd3_sumo.policy_file import load_policy
+
+NGSIM = default_source_dir()
+pytestmark = pytest.mark.skipif(not NGSIM.is_dir(), reason=f"no NGSIM data at {NGSIM}")
+TINY = {"epochs": 2, "cycles_per_epoch": 5, "updates_per_cycle": 2, "env_batch": 8,
+        "batch_size": 32, "critic_hidden_size": 16, "actor": {"hidden_size": 16}}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("learn")
+    files = sorted((NGSIM / "i80_reconstructed").glob("i80_*.csv"))[:14]
+    files += sorted((NGSIM / "us101_atd3_reference").glob("train*.csv"))[:8]
+    prepare(files, root / "cache")
+    (root / "tiny.json").write_text(json.dumps(TINY))
+    assert main(["train", "--cache", str(root / "cache"), "--config", str(root / "tiny.json"),
+                 "--seed", "3", "--out", str(root / "run")]) == 0
+    return root
+
+
+def test_train_writes_policy_history_metrics_and_card(trained):
+    run = trained / "run"
+    policy = load_policy(run / "policy.pt")
+    assert policy.metadata["config"]["seed"] == 3
+    assert set(policy.metadata["test_metrics"]["per_site"]) == {"I-80", "US-101"}
+    assert len((run / "history.jsonl").read_text().splitlines()) == TINY["epochs"]
+    assert "Closed-loop test metrics" in (run / "model_card.md").read_text()
+
+
+def test_evaluate_json_schema(trained, capsys):
+    out = trained / "eval.json"
+    assert main(["evaluate", str(trained / "run" / "policy.pt"), "--cache",
+                 str(trained / "cache"), "--json", str(out)]) == 0
+    metrics = json.loads(out.read_text())
+    assert {"rmspe", "spacing_rmse_m", "collisions", "drivers", "per_driver"} <= set(metrics)
+    assert len(metrics["per_driver"]) == metrics["drivers"]
+    assert all(0 <= v < 10 for v in metrics["per_driver"].values())
+    assert "RMSPE" in capsys.readouterr().out
+
+
+def test_evaluate_on_a_users_directory(trained, tmp_path):
+    out = tmp_path / "own.json"
+    own = sorted((NGSIM / "us101_atd3_reference").glob("train*.csv"))[-2:]
+    assert main(["evaluate", str(trained / "run" / "policy.pt"), "--data", *map(str, own),
+                 "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["episodes"] >= 2
+
+
+def test_attention_outputs(trained, tmp_path):
+    assert main(["attention", str(trained / "run" / "policy.pt"), "--cache",
+                 str(trained / "cache"), "--out", str(tmp_path)]) == 0
+    table = pd.read_parquet(tmp_path / "attention.parquet")
+    betas = table[[f"beta_{j}" for j in range(1, 11)]].to_numpy()
+    assert abs(betas.sum(axis=1) - 1).max() < 1e-5
+    findings = json.loads((tmp_path / "findings.json").read_text())
+    assert 0 < findings["share_last8"] < 1
+    assert (tmp_path / "attention_by_position.png").stat().st_size > 0
+
+
+def test_missing_policy_is_a_clear_error(tmp_path, capsys):
+    assert main(["evaluate", str(tmp_path / "nope.pt")]) == 1
+    assert "does not exist" in capsys.readouterr().err
