@@ -32,7 +32,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import torch
 
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.evaluation.closed_loop import DriverModel, evaluate, rollout
@@ -40,6 +39,7 @@ from atd3_sumo.evaluation.figures import plot_attention_over_time, plot_speed_tr
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams
 from atd3_sumo.policy_file import load_policy
+from atd3_sumo.torch_threads import one_torch_thread
 from atd3_sumo.training.idm_calibration import (
     CMAConfig,
     GAConfig,
@@ -276,11 +276,9 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
     splits = (train.subset(np.arange(min(len(train), n_train or len(train)))),
               validation.subset(np.arange(min(len(validation), n_train or len(validation)))),
               test.subset(np.arange(min(len(test), n_test or len(test)))))
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # small networks: two threads fighting over 2 cores are ~20x slower
     rows, first_seed_drivers = [], {}
     start = time.perf_counter()
-    try:
+    with one_torch_thread():
         for method in config.methods:
             for seed in range(config.seeds):
                 row, driver = _run_one(method, seed, config, splits, out, progress)
@@ -302,6 +300,4 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
                   f"{time.perf_counter() - start:.0f} s.")
         _write_atomic(out / "table1.md", table_markdown(table, header))
         write_figures(first_seed_drivers, splits[2], out)
-    finally:
-        torch.set_num_threads(threads)
     return table

@@ -33,6 +33,7 @@ from atd3_sumo.sumo.outputs import (
 )
 from atd3_sumo.sumo.scenario import LEARNED_TYPE, Scenario, write_demand
 from atd3_sumo.sumo.sumo_drivers import MaxSpeedCaps, SumoDriverEffects
+from atd3_sumo.torch_threads import one_torch_thread
 
 DT_S = 0.1
 """Simulation step, s (the policy's step)."""
@@ -161,40 +162,34 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration) ->
                           corridor.edge_length_m)
     caps = MaxSpeedCaps(scenario.zones)
     steps = int(round(duration / DT_S))
-    import torch
+    with one_torch_thread():
+        libsumo.start(sumo_command(scenario, demand, staging, cfg, duration) + hook.sumo_args())
+        wall0 = time.perf_counter()
+        try:
+            controller = LearnedDriverController(policy, scenario, corridor, caps,
+                                                 seed=cfg.seed * 2 + 1, dt_s=DT_S,
+                                                 config=cfg.controller)
+            effects = SumoDriverEffects(scenario, corridor, caps, DT_S, seed=cfg.seed * 2 + 2)
+            recorder = TraceRecorder(policy.history_steps)
+            collisions, departed, learned = [], 0, 0
+            from tqdm import tqdm
 
-    # One batch of a few hundred drivers per step: intra-op threads only add hand-off cost
-    # (measured 16 ms vs 0.3 ms a pass for 100 drivers on a busy 2-core machine).
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    libsumo.start(sumo_command(scenario, demand, staging, cfg, duration) + hook.sumo_args())
-    wall0 = time.perf_counter()
-    try:
-        controller = LearnedDriverController(policy, scenario, corridor, caps,
-                                             seed=cfg.seed * 2 + 1, dt_s=DT_S,
-                                             config=cfg.controller)
-        effects = SumoDriverEffects(scenario, corridor, caps, DT_S, seed=cfg.seed * 2 + 2)
-        recorder = TraceRecorder(policy.history_steps)
-        collisions, departed, learned = [], 0, 0
-        from tqdm import tqdm
-
-        for k in tqdm(range(steps), desc=f"{scenario.name}", unit="step",
-                      disable=not cfg.progress, mininterval=1.0):
-            hook.before_step(k)
-            libsumo.simulationStep()
-            # getTime() has moved on to the next step; FCD labels this state one step earlier
-            t = round(libsumo.simulation.getTime() - DT_S, 6)
-            for vid in libsumo.simulation.getDepartedIDList():
-                departed += 1
-                learned += libsumo.vehicle.getTypeID(vid) == LEARNED_TYPE
-            hook.after_step(k, controller)
-            effects.step()
-            recorder.append(controller.step(t))
-            collisions += [collision_record(c, t) for c in libsumo.simulation.getCollisions()]
-        wall = time.perf_counter() - wall0
-    finally:
-        libsumo.close()
-        torch.set_num_threads(threads)
+            for k in tqdm(range(steps), desc=f"{scenario.name}", unit="step",
+                          disable=not cfg.progress, mininterval=1.0):
+                hook.before_step(k)
+                libsumo.simulationStep()
+                # getTime() has moved on to the next step; FCD labels this state a step earlier
+                t = round(libsumo.simulation.getTime() - DT_S, 6)
+                for vid in libsumo.simulation.getDepartedIDList():
+                    departed += 1
+                    learned += libsumo.vehicle.getTypeID(vid) == LEARNED_TYPE
+                hook.after_step(k, controller)
+                effects.step()
+                recorder.append(controller.step(t))
+                collisions += [collision_record(c, t) for c in libsumo.simulation.getCollisions()]
+            wall = time.perf_counter() - wall0
+        finally:
+            libsumo.close()
     trace = recorder.frame()
     write_table(trace, staging / "traces", cfg.csv)
     conflicts = read_ssm_conflicts(staging / "ssm.xml")

@@ -33,6 +33,7 @@ from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.models.critic import Critic
 from atd3_sumo.observation import HISTORY_STEPS, ObsNormalizer, make_observation
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.torch_threads import one_torch_thread
 from atd3_sumo.training.replay_buffer import ReplayBuffer
 
 
@@ -219,13 +220,8 @@ def train_td3(
     """
     if len(train) == 0 or len(validation) == 0:
         raise ValueError("training needs non-empty train and validation episode sets")
-    threads = torch.get_num_threads()
-    # These networks are small: one thread is ~20x faster than two fighting over 2 cores.
-    torch.set_num_threads(1)
-    try:
+    with one_torch_thread():
         return _train(config, train, validation, out_dir, resume, progress)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
