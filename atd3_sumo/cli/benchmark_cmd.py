@@ -16,8 +16,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "benchmark",
         help="train and score every method on one split; write table1.csv/.md and figures",
-        description="Train IDM (GA and CMA-ES), ANN, ANNRT, RNN, Attn, DDPG, DDPGRT and ATD3 "
-        "on the prepared training drivers, select on the validation drivers, score closed loop "
+        description="Train IDM (GA and CMA-ES), ANN, ANNRT, RNN, Attn (open loop), Attn-CL "
+        "(closed-loop rollouts), DDPG, DDPGRT and ATD3 on the prepared training drivers, "
+        "select on the validation drivers, score closed loop "
         "on the test drivers. Results of finished (method, seed) runs under --out are reused "
         "when their configuration and data are unchanged.",
     )
