@@ -43,8 +43,10 @@ def model_card(policy: Policy, metrics: dict) -> str:
     md = policy.metadata
     cfg = md.get("config", {})
     spec = policy.spec
+    trainer = md.get("trainer", "policy")
+    name = "ATD3" if trainer == "td3" and spec.architecture == "attention" else trainer
     lines = [
-        f"# {md.get('trainer', 'policy').upper()} car-following policy",
+        f"# {name} car-following policy",
         "",
         f"- architecture: {spec.architecture} actor, hidden {spec.hidden_size}, reads the last "
         f"{spec.history_steps} observations (V_F m/s, ΔV = V_L - V_F m/s, bumper-to-bumper gap "
@@ -62,5 +64,5 @@ def model_card(policy: Policy, metrics: dict) -> str:
     ]
     lines += ["", "## Closed-loop test metrics", "",
               "Warm-up on 10 observed steps, then 400 simulated steps with only the leader "
-              "replayed.", "", format_metrics(metrics, "the test split"), ""]
+              "replayed.", "", "```text", format_metrics(metrics, "the test split"), "```", ""]
     return "\n".join(lines)
