@@ -14,6 +14,7 @@ import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from atd3_sumo.policy_file import Policy
@@ -121,14 +122,23 @@ def _plot(table: pd.DataFrame, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-    x = range(len(table))
-    for ax, col, title in zip(axes, ("drac_over_3_conflicts", "min_ttc_s", "hotspot_last3_mass"),
-                              ("conflicts with DRAC > 3 m/s²", "min TTC (s)",
-                               "attention mass on last 3 steps at hotspot"), strict=True):
-        ax.bar(x, pd.to_numeric(table[col], errors="coerce"), color="tab:blue")
-        ax.set_xticks(list(x), table["placement"], rotation=45, fontsize=8)
-        ax.set_title(title, fontsize=9)  # an empty panel: no run had such a conflict
+    fig, axes = plt.subplots(1, 4, figsize=(15, 3.6))
+    x = list(range(len(table)))
+    panels = (("conflicts", "TTC < 3 s conflicts (pairs)"),
+              ("drac_over_3_conflicts", "conflicts with DRAC > 3 m/s²"),
+              ("min_ttc_s", "min TTC, s (none: no conflict)"),
+              ("hotspot_last3_mass",
+               "learned drivers' attention on\nthe last 3 steps at the hotspot"))
+    for ax, (col, title) in zip(axes, panels, strict=True):
+        values = pd.to_numeric(table[col], errors="coerce")
+        ax.bar(x, values.fillna(0.0), color="tab:blue")
+        for i in np.flatnonzero(values.isna().to_numpy()):  # no bar must not read as zero
+            ax.text(i, 0.0, "none", ha="center", va="bottom", fontsize=8)
+        ax.set_ylim(0, values.max() * 1.15 if values.max() > 0 else 1.0)
+        ax.set_xticks(x, table["placement"], rotation=45, fontsize=8)
+        ax.set_title(title, fontsize=9)
+    fig.suptitle("Deceleration-zone placement: zone end before the hotspot, seconds of driving "
+                 "at the zone speed", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
