@@ -104,8 +104,10 @@ def _markdown(scenario: Scenario, cfg: PlacementConfig, table: pd.DataFrame) -> 
     head = (f"# Deceleration-zone placement: {scenario.name}\n\n"
             f"Hotspot ({scenario.hotspot.kind}) at {scenario.hotspot.position_m} m; zone "
             f"{scenario.zones[0].length_m} m at {scenario.zones[0].speed_mps} m/s; seed "
-            f"{run.seed}, share {run.share}, duration {run.duration_s} s (None = scenario "
-            "default). SSM conflicts are de-duplicated (one per vehicle pair and episode); "
+            f"{run.seed}, learned share "
+            f"{scenario.learned_share if run.share is None else run.share}, "
+            f"{scenario.duration_s if run.duration_s is None else run.duration_s} s per run. "
+            "SSM conflicts are de-duplicated (one per vehicle pair and episode); "
             "attention over learned decisions within the hotspot.\n\n")
     cols = list(table.columns)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
