@@ -25,6 +25,8 @@ def register(subparsers) -> None:
     p.add_argument("--models", nargs="+", choices=METHODS, default=list(METHODS),
                    metavar="NAME", help=f"methods to run (default all: {' '.join(METHODS)})")
     p.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="first seed (default 0); to spread seeds over several processes")
     p.add_argument("--quick", action="store_true",
                    help="tiny smoke configuration (a few episodes, a few updates)")
     p.add_argument("--data-dir", type=Path, metavar="DIR",
@@ -37,7 +39,7 @@ def register(subparsers) -> None:
 def _benchmark(args: argparse.Namespace) -> int:
     config = BenchmarkConfig.quick() if args.quick else BenchmarkConfig()
     config = replace(config, methods=tuple(m for m in METHODS if m in args.models),
-                     seeds=args.seeds or config.seeds)
+                     seeds=args.seeds or config.seeds, first_seed=args.first_seed)
     train, validation, test = (load_split(s, args.data_dir)
                                for s in ("train", "validation", "test"))
     run_benchmark(config, train, validation, test, args.out, progress=not args.no_progress)

@@ -79,7 +79,10 @@ class BenchmarkConfig:
     methods: tuple[str, ...] = METHODS
     """Rows of the table, a subset of :data:`METHODS`."""
     seeds: int = 3
-    """Seeds 0 .. seeds-1 per method; the table gives mean ± std over them."""
+    """Seeds first_seed .. first_seed+seeds-1 per method; the table gives mean ± std."""
+    first_seed: int = 0
+    """First seed: separate processes can each run some seeds into one output directory,
+    and a last run over all seeds then only collects them."""
     ga: GAConfig = field(default_factory=GAConfig)
     """IDM's genetic algorithm (its seed is replaced per run)."""
     cma: CMAConfig = field(default_factory=CMAConfig)
@@ -97,8 +100,8 @@ class BenchmarkConfig:
         unknown = set(self.methods) - set(METHODS)
         if unknown:
             raise ValueError(f"unknown methods {sorted(unknown)}; known: {list(METHODS)}")
-        if self.seeds < 1:
-            raise ValueError("seeds must be at least 1")
+        if self.seeds < 1 or self.first_seed < 0:
+            raise ValueError("seeds must be at least 1 and first_seed at least 0")
 
     @classmethod
     def quick(cls, **overrides) -> BenchmarkConfig:
@@ -280,10 +283,10 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
     start = time.perf_counter()
     with one_torch_thread():
         for method in config.methods:
-            for seed in range(config.seeds):
+            for seed in range(config.first_seed, config.first_seed + config.seeds):
                 row, driver = _run_one(method, seed, config, splits, out, progress)
                 rows.append(row)
-                if seed == 0:
+                if seed == config.first_seed:
                     first_seed_drivers[method] = driver
                 if progress:
                     print(f"{method} seed {seed}: test RMSPE {row['rmspe_pct']:.2f} %, "
