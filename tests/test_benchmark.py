@@ -1,6 +1,5 @@
 """`atd3-sumo benchmark --quick` end to end, and the table's arithmetic."""
 
-import time
 
 import numpy as np
 import pandas as pd
@@ -37,10 +36,10 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
         assert (out / name).stat().st_size > 0
     assert len(list((out / "models").glob("*.pt"))) == len(METHODS) - 2  # IDMs are JSON
     # a second identical run reuses every (method, seed) and gives the same table
-    start = time.perf_counter()
+    written = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
     assert main(["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
                  "--no-progress", "--models", "IDM", "ATD3"]) == 0
-    assert time.perf_counter() - start < 10
+    assert {p: p.stat().st_mtime_ns for p in written} == written  # nothing retrained
     again = pd.read_csv(out / "table1.csv").set_index("method")
     assert list(again.index) == ["IDM", "ATD3"]
     for m in again.index:
@@ -73,3 +72,15 @@ def test_showcase_episode_is_the_hardest_braking_leader():
     speed[3, 100:] -= 6.0  # a sudden 6 m/s drop of the leader, far beyond the others
     hard = type(eps)(**{**eps.__dict__, "leader_speed_mps": speed})
     assert showcase_episode(hard) == 3
+
+
+def test_seeds_spread_over_runs_are_collected(cache, tmp_path):
+    out = tmp_path / "bench"
+    args = ["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
+            "--no-progress", "--models", "IDM"]
+    assert main([*args, "--first-seed", "1", "--seeds", "1"]) == 0
+    assert sorted(p.name for p in (out / "runs").glob("*.json")) == ["IDM-seed1.json"]
+    seed1 = (out / "runs" / "IDM-seed1.json").stat().st_mtime_ns
+    assert main([*args, "--seeds", "2"]) == 0
+    assert (out / "runs" / "IDM-seed1.json").stat().st_mtime_ns == seed1  # reused
+    assert list(pd.read_csv(out / "runs.csv").seed) == [0, 1]
