@@ -7,8 +7,7 @@ Not a test: timings depend on the machine.
 
     .venv/bin/python benchmarks/sumo_speed.py [--policy P] [--counts 100 500] [--duration 20]
 
-Without --policy (and without policies/atd3_ngsim.pt) an untrained-IDM stand-in policy is
-fitted first (inference cost does not depend on the weights).
+The policy defaults to the shipped one (inference cost does not depend on the weights).
 """
 
 from __future__ import annotations
@@ -23,7 +22,6 @@ import pandas as pd
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import NETWORKS_DIR, PlacedVehicles, load_scenario
-from atd3_sumo.sumo.stand_in_policy import fit_idm_policy
 
 SHIPPED = NETWORKS_DIR.parent / "policies" / "atd3_ngsim.pt"
 
@@ -38,14 +36,14 @@ def vehicle_steps_per_s(scenario, policy, share: float, duration_s: float, out: 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy")
+    ap.add_argument("--policy", type=Path, default=SHIPPED, help="policy file (default: the "
+                    "shipped one)")
     ap.add_argument("--counts", type=int, nargs="+", default=[100, 500])
     ap.add_argument("--duration", type=float, default=20.0)
     args = ap.parse_args()
-    path = Path(args.policy) if args.policy else SHIPPED
-    policy = load_policy(path) if path.is_file() else fit_idm_policy(0)
+    policy = load_policy(args.policy)
     base = load_scenario("highway")
-    print(f"policy: {path if path.is_file() else 'IDM stand-in (no trained policy)'}")
+    print(f"policy: {args.policy}")
     print("| learned drivers | learned veh-steps/s | SUMO IDM veh-steps/s | ratio | "
           "learned real-time factor |")
     print("|---|---|---|---|---|")

@@ -1,21 +1,22 @@
-"""Shared fixtures: a stand-in policy file (IDM-imitating attention actor, seeded)."""
+"""Shared fixtures: the shipped ATD3 policy, loaded from its file as a user would."""
 
 from __future__ import annotations
 
 import pytest
 
-
-@pytest.fixture(scope="session")
-def stand_in_policy_path(tmp_path_factory):
-    """A policy file fitted in a few seconds to IDM (atd3_sumo.sumo.stand_in_policy)."""
-    from atd3_sumo.sumo.stand_in_policy import write_idm_policy
-
-    return write_idm_policy(tmp_path_factory.mktemp("policy") / "stand_in.pt", seed=0)
+from atd3_sumo.cli.sumo_cmd import SHIPPED_POLICY
 
 
 @pytest.fixture(scope="session")
-def stand_in_policy(stand_in_policy_path):
-    """The stand-in policy, loaded from its file as a user would."""
+def policy_path():
+    """policies/atd3_ngsim.pt, the trained policy the demo uses."""
+    assert SHIPPED_POLICY.is_file(), f"{SHIPPED_POLICY} is missing"
+    return SHIPPED_POLICY
+
+
+@pytest.fixture(scope="session")
+def policy(policy_path):
+    """The shipped policy."""
     from atd3_sumo.policy_file import load_policy
 
-    return load_policy(stand_in_policy_path)
+    return load_policy(policy_path)

@@ -4,17 +4,20 @@
   slower than without it (the learned ones through the zone_limit fail-safe, the SUMO ones
   through their capped maximum speed);
 - ad segment: glancing learned drivers decide from stale observations, so their following
-  degrades: on a ring covered by an advertisement, the smallest gap shrinks and
-  accelerations grow more erratic (larger SD) than on the same ring without one.
+  degrades: behind a recorded NGSIM leader (the replay scenario, the same policy, episode
+  and seed), a follower passing an advertisement strays further from the recorded driver's
+  speed, comes closer to its leader and has to brake harder than one without it.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pandas as pd
 import pytest
 
+from atd3_sumo.sumo.replay import FOLLOWER, ReplayHook, load_replay_episode
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import AdSegment, DecelerationZone, load_scenario
 
@@ -34,11 +37,11 @@ def _zone_speeds(out):
     return learned["speed_mps"], sumo["vehicle_speed"]
 
 
-def test_deceleration_zone_slows_both_kinds(stand_in_policy, tmp_path):
+def test_deceleration_zone_slows_both_kinds(policy, tmp_path):
     base = load_scenario("highway")
     cfg = RunConfig(seed=3, share=0.5, duration_s=45.0, progress=False)
-    with_zone = run_scenario(base.with_zones([ZONE]), stand_in_policy, tmp_path / "z", cfg)
-    run_scenario(base.with_zones([]), stand_in_policy, tmp_path / "n", cfg)
+    with_zone = run_scenario(base.with_zones([ZONE]), policy, tmp_path / "z", cfg)
+    run_scenario(base.with_zones([]), policy, tmp_path / "n", cfg)
     zl, zs = _zone_speeds(tmp_path / "z")
     nl, ns = _zone_speeds(tmp_path / "n")
     assert len(zl) > 50 and len(zs) > 50 and len(nl) > 50 and len(ns) > 50
@@ -47,21 +50,29 @@ def test_deceleration_zone_slows_both_kinds(stand_in_policy, tmp_path):
     assert with_zone["interventions"].get("zone_limit", 0) > 0
 
 
-def test_ad_segment_degrades_following(stand_in_policy, tmp_path):
-    ring = load_scenario("ring")
-    ad = AdSegment(start_m=0.0, length_m=270.0, glances_per_passage=5.0)
-    cfg = RunConfig(seed=2, share=1.0, duration_s=50.0, progress=False)
-    plain = run_scenario(ring, stand_in_policy, tmp_path / "plain", cfg)
-    distracted = run_scenario(replace(ring, ad_segments=(ad,)), stand_in_policy,
-                              tmp_path / "ad", cfg)
-    a = pd.read_parquet(tmp_path / "plain" / "traces.parquet")
-    b = pd.read_parquet(tmp_path / "ad" / "traces.parquet")
-    assert plain["glances"]["learned"] == 0 and distracted["glances"]["learned"] > 10
-    assert not a["glancing"].any() and b["glancing"].any() and b["in_ad"].all()
+def test_ad_segment_degrades_following(policy, tmp_path):
+    replay = load_scenario("ngsim_replay")
+    episode = load_replay_episode(replay)
+    ad = AdSegment(start_m=0.0, length_m=400.0, glances_per_passage=20.0)
+    runs = {}
+    for name, scenario in (("plain", replay), ("ad", replace(replay, ad_segments=(ad,)))):
+        hook = ReplayHook(scenario, episode, policy.history_steps)
+        summary = run_scenario(scenario, policy, tmp_path / name,
+                               RunConfig(seed=1, duration_s=hook.duration_s, progress=False),
+                               hook)
+        trace = pd.read_parquet(tmp_path / name / "traces.parquet")
+        runs[name] = (summary, trace[trace["vehicle"] == FOLLOWER])
+    (plain, a), (distracted, b) = runs["plain"], runs["ad"]
+    assert plain["glances"]["learned"] == 0 and distracted["glances"]["learned"] > 5
+    assert not a["glancing"].any() and b["glancing"].mean() > 0.1
     # while glancing the window is stale, so consecutive commands of a glance are identical
-    g = b[b["glancing"] & (b["control"] == "learned")].sort_values(["vehicle", "time_s"])
-    same = g.groupby("vehicle")["accel_cmd_mps2"].diff().dropna()
-    assert (same.abs() < 1e-9).mean() > 0.5
-    late_a, late_b = a[a["time_s"] > 15], b[b["time_s"] > 15]
-    assert late_b["gap_m"].min() < late_a["gap_m"].min()
-    assert late_b["accel_applied_mps2"].std() > late_a["accel_applied_mps2"].std()
+    g = b[b["glancing"] & (b["control"] == "learned")]
+    assert (g["accel_cmd_mps2"].diff().dropna().abs() < 1e-9).mean() > 0.5
+    recorded = episode.speed_mps[0, policy.history_steps - 1:]
+
+    def speed_rmse(f):
+        return np.sqrt(np.mean((f["speed_mps"].to_numpy() - recorded[: len(f)]) ** 2))
+
+    assert speed_rmse(b) > speed_rmse(a)
+    assert b["gap_m"].min() < a["gap_m"].min()
+    assert b["accel_applied_mps2"].abs().max() > a["accel_applied_mps2"].abs().max()

@@ -23,15 +23,15 @@ actor's output by ~1e-7 m/s². The car-following loop damps such differences (me
 one-step offset, wrong gap definition or lost acceleration (those give > 1e-2 m/s)."""
 
 
-def test_replay_scenario_matches_offline_closed_loop(stand_in_policy, tmp_path):
+def test_replay_scenario_matches_offline_closed_loop(policy, tmp_path):
     scenario = load_scenario("ngsim_replay")
     episodes = load_replay_episode(scenario)
-    hook = ReplayHook(scenario, episodes, stand_in_policy.history_steps)
-    summary = run_scenario(scenario, stand_in_policy, tmp_path / "out",
+    hook = ReplayHook(scenario, episodes, policy.history_steps)
+    summary = run_scenario(scenario, policy, tmp_path / "out",
                            RunConfig(seed=0, duration_s=hook.duration_s, progress=False), hook)
     trace = pd.read_parquet(tmp_path / "out" / "traces.parquet")
     follower = trace[trace["vehicle"] == FOLLOWER]
-    offline = rollout(stand_in_policy, episodes, stand_in_policy.history_steps)
+    offline = rollout(policy, episodes, policy.history_steps)
 
     assert summary["interventions"] == {} and summary["collisions"] == 0
     assert (follower["control"] == "learned").all()  # warm-up came from the record

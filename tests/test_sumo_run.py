@@ -18,9 +18,9 @@ DURATION_S = 40.0
 
 
 @pytest.fixture(scope="module")
-def highway_run(stand_in_policy, tmp_path_factory):
+def highway_run(policy, tmp_path_factory):
     out = tmp_path_factory.mktemp("hw") / "run"
-    summary = run_scenario(load_scenario("highway"), stand_in_policy, out,
+    summary = run_scenario(load_scenario("highway"), policy, out,
                            RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False))
     return out, summary
 
@@ -59,18 +59,18 @@ def test_trace_schema_and_no_vehicle_dropped(highway_run):
     assert sumo_driven["accel_cmd_mps2"].isna().all()
 
 
-def test_same_seed_same_traces(highway_run, stand_in_policy, tmp_path):
+def test_same_seed_same_traces(highway_run, policy, tmp_path):
     out, _ = highway_run
     again = tmp_path / "again"
-    run_scenario(load_scenario("highway"), stand_in_policy, again,
+    run_scenario(load_scenario("highway"), policy, again,
                  RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False))
     pd.testing.assert_frame_equal(pd.read_parquet(out / "traces.parquet"),
                                   pd.read_parquet(again / "traces.parquet"))
 
 
-def test_cli_run_csv_and_bad_input(stand_in_policy_path, tmp_path, capsys):
+def test_cli_run_csv_and_bad_input(policy_path, tmp_path, capsys):
     out = tmp_path / "cli"
-    rc = main(["run", "ring", "--policy", str(stand_in_policy_path), "--duration", "5",
+    rc = main(["run", "ring", "--policy", str(policy_path), "--duration", "5",
                "--seed", "1", "--csv", "--no-progress", "--out", str(out)])
     assert rc == 0
     assert (out / "traces.csv").is_file() and (out / "summary.json").is_file()
@@ -83,12 +83,12 @@ def test_cli_run_csv_and_bad_input(stand_in_policy_path, tmp_path, capsys):
     assert [p.name for p in tmp_path.iterdir()] == ["cli"]  # no half-written folders
 
 
-def test_zone_placement_report(stand_in_policy, tmp_path):
+def test_zone_placement_report(policy, tmp_path):
     from atd3_sumo.sumo.zones import PlacementConfig, placement_study
 
     cfg = PlacementConfig(offsets_s=(0.3, 5.0),
                           run=RunConfig(seed=1, duration_s=15.0, progress=False))
-    table = placement_study(load_scenario("highway"), stand_in_policy, tmp_path / "z", cfg)
+    table = placement_study(load_scenario("highway"), policy, tmp_path / "z", cfg)
     assert list(table["placement"]) == ["no_zone", "offset_0.3s", "offset_5s"]
     assert table.loc[1, "offset_m"] == pytest.approx(0.3 * 22.22, abs=0.01)
     for name in ("placement.csv", "placement.md", "placement.png"):
