@@ -256,7 +256,7 @@ def write_figures(drivers: dict[str, DriverModel], test: EpisodeSet, out: Path,
     runs = {name: rollout(d, episode, history) for name, d in drivers.items()}
     steps = episode.n_steps - history
     time_s = np.arange(1, steps + 1) * episode.dt_s
-    who = f"test driver {episode.driver_id[0]} (episode {episode.episode_id[0]})"
+    who = f"test driver {episode.driver_id[0]}\n(episode {episode.episode_id[0]})"
     paths = [plot_speed_traces(out / "fig4_speed.png", time_s, episode.speed_mps[0, history:],
                                {n: r.speed_mps[0] for n, r in runs.items()},
                                f"Closed-loop speed of {who}")]
@@ -299,8 +299,9 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
         header = (f"Closed-loop results on {len(splits[2])} test episodes "
                   f"({len(np.unique(splits[2].driver_id))} drivers); "
                   f"trained on {len(splits[0])} episodes, selected on "
-                  f"{len(splits[1])}; {config.seeds} seed(s); benchmark wall time "
-                  f"{time.perf_counter() - start:.0f} s.")
+                  f"{len(splits[1])}; {config.seeds} seed(s); training time of all runs "
+                  f"{runs.train_time_s.sum():.0f} s (this invocation: "
+                  f"{time.perf_counter() - start:.0f} s, reused runs included).")
         _write_atomic(out / "table1.md", table_markdown(table, header))
         write_figures(first_seed_drivers, splits[2], out)
     return table
