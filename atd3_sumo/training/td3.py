@@ -234,6 +234,7 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
     bounds = (config.actor.accel_min_mps2, config.actor.accel_max_mps2)
     agent = TD3Agent(config, fit_normalizer(train))
     buffer = ReplayBuffer(config.buffer_size, T)
+    train_digest = train.digest()
     history: list[dict] = []
     best = {"rmspe": np.inf, "actor": copy.deepcopy(agent.actor.state_dict()), "epoch": -1}
     env, state = None, None
@@ -243,7 +244,7 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
         if ckpt_path is None or not ckpt_path.is_file():
             raise FileNotFoundError(f"no checkpoint to resume at {ckpt_path}")
         ckpt = torch.load(ckpt_path, weights_only=False)
-        if ckpt["config"] != config.to_dict() or ckpt["train_digest"] != train.digest():
+        if ckpt["config"] != config.to_dict() or ckpt["train_digest"] != train_digest:
             raise ValueError(f"{ckpt_path} was written with another config or training data")
         agent.load_state_dict(ckpt["agent"])
         buffer.load_state_dict(ckpt["buffer"])
@@ -297,7 +298,7 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
                         best=f"{100 * best['rmspe']:.2f}%")
         if ckpt_path is not None:
             _save_checkpoint(ckpt_path, {
-                "config": config.to_dict(), "train_digest": train.digest(),
+                "config": config.to_dict(), "train_digest": train_digest,
                 "agent": agent.state_dict(), "buffer": buffer.state_dict(),
                 "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                 "history": history, "best": best, "epoch": epoch, "env": env, "state": state,
@@ -307,7 +308,7 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
     policy = agent.policy({
         "trainer": "td3" if config.n_critics == 2 else "ddpg",
         "config": config.to_dict(),
-        "train_digest": train.digest(),
+        "train_digest": train_digest,
         "validation_digest": validation.digest(),
         "best_epoch": best["epoch"],
         "val_rmspe": best["rmspe"],
