@@ -165,7 +165,7 @@ def test_rollout_loss_is_the_closed_loop_rmspe_squared(tiny_split):
                  (tiny_split.speed_mps, tiny_split.leader_speed_mps, tiny_split.gap_m)]
     loss = rollout_speed_loss(policy.actor, policy.normalizer, *as_tensor, HISTORY_STEPS,
                               tiny_split.dt_s)
-    assert float(loss) ** 0.5 == pytest.approx(evaluate(policy, tiny_split).rmspe, rel=1e-4)
+    assert loss.item() ** 0.5 == pytest.approx(evaluate(policy, tiny_split).rmspe, rel=1e-4)
 
 
 def test_unknown_supervised_mode_is_refused():
