@@ -86,6 +86,11 @@ class BatchedReplay:
         return self.state(), reward, self.terminated.copy(), truncated
 
     @property
+    def observations(self) -> np.ndarray:
+        """Every row's observation so far (warm-up observed, then simulated), (N, L, 3)."""
+        return self._obs
+
+    @property
     def sim_speed_mps(self) -> np.ndarray:
         """Simulated follower speed over the simulated rows, (N, L - T)."""
         return self.speed[:, self.history :]

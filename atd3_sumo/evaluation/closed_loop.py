@@ -15,7 +15,7 @@ import numpy as np
 
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.batched_replay import BatchedReplay
-from atd3_sumo.observation import HISTORY_STEPS
+from atd3_sumo.observation import HISTORY_STEPS, sliding_states
 from atd3_sumo.physics import rmspe
 
 DriverModel = Callable[[np.ndarray], object]
@@ -37,8 +37,15 @@ class Rollout:
     """β at each decision, (N, S, T), or None for models without attention."""
     collided: np.ndarray
     """Whether the gap reached 0 m or less, (N,)."""
-    states: np.ndarray
-    """The state each decision was taken from, (N, S, T, 3)."""
+    observations: np.ndarray
+    """Every row's observation, the T warm-up rows observed and the rest simulated,
+    (N, T + S, 3): the states are windows of it (see :attr:`states`)."""
+
+    @property
+    def states(self) -> np.ndarray:
+        """The state each decision was taken from, (N, S, T, 3) (a view, not a copy)."""
+        history = self.observations.shape[1] - self.speed_mps.shape[1]
+        return sliding_states(self.observations, history)[:, :-1]
 
 
 def rollout(model: DriverModel, episodes: EpisodeSet, history: int = HISTORY_STEPS,
@@ -47,10 +54,8 @@ def rollout(model: DriverModel, episodes: EpisodeSet, history: int = HISTORY_STE
     env = BatchedReplay(episodes, history, accel_bounds_mps2)
     state = env.reset()
     n, steps = len(episodes), env.n_sim_steps
-    states = np.empty((n, steps, history, 3), dtype=np.float32)
     attention = None
     for s in range(steps):
-        states[:, s] = state
         out = model(state)
         accel = getattr(out, "accel_mps2", out)
         beta = getattr(out, "attention", None)
@@ -61,7 +66,7 @@ def rollout(model: DriverModel, episodes: EpisodeSet, history: int = HISTORY_STE
         state, _, _, _ = env.step(accel)
     return Rollout(env.sim_speed_mps.copy(), env.sim_gap_m.copy(),
                    env.accel[:, history - 1 : -1].copy(), attention, env.terminated.copy(),
-                   states)
+                   env.observations.copy())
 
 
 @dataclass(frozen=True)

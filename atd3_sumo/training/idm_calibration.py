@@ -22,7 +22,7 @@ import numpy as np
 from deap import algorithms, base, creator, tools
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.envs.batched_replay import BatchedReplay
+from atd3_sumo.evaluation.closed_loop import rollout
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams, idm_accel
 
@@ -84,11 +84,8 @@ def population_rmspe(unit_population: np.ndarray, episodes: EpisodeSet,
         p = len(chunk)
         x = _LOW + np.clip(chunk, 0.0, 1.0) * (_HIGH - _LOW)  # (p, 6)
         driver = IDMDriver(IDMParams(*np.repeat(x, n, axis=0).T))  # candidate-major rows
-        env = BatchedReplay(episodes.subset(np.tile(np.arange(n), p)), history)
-        state = env.reset()
-        for _ in range(env.n_sim_steps):
-            state, _, _, _ = env.step(driver(state))
-        err = (env.sim_speed_mps - np.tile(obs_speed, (p, 1))) ** 2
+        sim = rollout(driver, episodes.subset(np.tile(np.arange(n), p)), history).speed_mps
+        err = (sim - np.tile(obs_speed, (p, 1))) ** 2
         out.append(np.sqrt(err.reshape(p, -1).sum(axis=1) / den))
     return np.concatenate(out)
 
