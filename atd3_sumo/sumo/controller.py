@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from atd3_sumo.evaluation.attention import attention_entropy
 from atd3_sumo.observation import N_FEATURES, make_observation
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.distraction import GlanceProcess
@@ -203,9 +204,7 @@ class LearnedDriverController:
                 v.setSpeedMode(vid, SUMO_SPEED_MODE)
                 d.learned_mode = False
             self.caps.update(vid, cols["chainage_m"][i])  # binds whenever SUMO drives
-        with np.errstate(divide="ignore", invalid="ignore"):
-            entropy = -np.nansum(np.where(beta > 0, beta * np.log(beta), 0.0), axis=1)
-        entropy[~ready] = np.nan
+        entropy = attention_entropy(beta)  # NaN for drivers SUMO drove (β is NaN there)
         cols.update({
             "vehicle": ids, "time_s": np.full(n, round(time_s, 6)),
             "control": np.where(ready, "learned", "sumo"),
