@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.envs.batched_replay import BatchedReplay
 from atd3_sumo.envs.replay_env import CarFollowingReplayEnv
-from atd3_sumo.evaluation.closed_loop import evaluate, rollout
+from atd3_sumo.evaluation.closed_loop import evaluate, rollout, score
 
 
 @pytest.fixture(scope="module")
@@ -74,3 +74,12 @@ def test_step_after_end_is_an_error(episodes):
         env.step(np.zeros(1))
     with pytest.raises(RuntimeError):
         env.step(np.zeros(1))
+
+
+def test_scoring_a_subset_of_a_rollout_equals_rolling_out_the_subset(episodes):
+    def model(s):
+        return 0.3 * s[:, -1, 1] - 0.05 * (s[:, -1, 0] - 12.0)
+
+    pick = np.array([True, False, True, False, False, True])
+    part = score(rollout(model, episodes).subset(pick), episodes.subset(pick))
+    assert part == evaluate(model, episodes.subset(pick))

@@ -41,6 +41,12 @@ class Rollout:
     """Every row's observation, the T warm-up rows observed and the rest simulated,
     (N, T + S, 3): the states are windows of it (see :attr:`states`)."""
 
+    def subset(self, index) -> Rollout:
+        """The rollouts of some episodes (an index array or boolean mask)."""
+        return Rollout(*(None if a is None else a[index] for a in
+                         (self.speed_mps, self.gap_m, self.accel_mps2, self.attention,
+                          self.collided, self.observations)))
+
     @property
     def states(self) -> np.ndarray:
         """The state each decision was taken from, (N, S, T, 3) (a view, not a copy)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.evaluation.closed_loop import rollout, score
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.policy_file import Policy
 
@@ -18,10 +18,12 @@ def evaluate_by_site(policy: Policy, episodes: EpisodeSet) -> dict:
     if len(episodes) == 0:
         raise ValueError("no episodes to evaluate")
     history = max(HISTORY_STEPS, policy.history_steps)
-    pooled = evaluate(policy, episodes, history, policy.accel_bounds_mps2).to_json()
+    result = rollout(policy, episodes, history, policy.accel_bounds_mps2)
+    pooled = score(result, episodes, history).to_json()
     pooled["per_site"] = {}
     for site in np.unique(episodes.site):
-        m = evaluate(policy, episodes.where_site(site), history, policy.accel_bounds_mps2)
+        here = episodes.site == site
+        m = score(result.subset(here), episodes.subset(here), history)
         pooled["per_site"][str(site)] = {k: v for k, v in m.to_json().items() if k != "per_driver"}
     return pooled
 
