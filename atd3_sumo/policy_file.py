@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from atd3_sumo import __version__
+from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import FEATURES, ObsNormalizer
 
@@ -45,6 +46,8 @@ class Policy:
     normalizer: ObsNormalizer
     metadata: dict = field(default_factory=dict)
     dt_s: float = 0.1
+    envelope: TrainingEnvelope | None = None
+    """Observations the actor was trained on (None in files written before it existed)."""
 
     def __post_init__(self):
         self.actor.eval()
@@ -77,11 +80,13 @@ class Policy:
 
     def save(self, path: str | Path) -> None:
         """Write the policy file atomically (a temp file renamed into place)."""
-        save_policy(path, self.actor, self.spec, self.normalizer, self.metadata, self.dt_s)
+        save_policy(path, self.actor, self.spec, self.normalizer, self.metadata, self.dt_s,
+                    self.envelope)
 
 
 def save_policy(path, actor, spec: ActorSpec, normalizer: ObsNormalizer,
-                metadata: dict | None = None, dt_s: float = 0.1) -> None:
+                metadata: dict | None = None, dt_s: float = 0.1,
+                envelope: TrainingEnvelope | None = None) -> None:
     """Write a policy file; nothing is left half-written if it fails."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -95,6 +100,7 @@ def save_policy(path, actor, spec: ActorSpec, normalizer: ObsNormalizer,
         "dt_s": float(dt_s),
         "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
         "metadata": metadata or {},
+        "envelope": None if envelope is None else envelope.to_dict(),
     }
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
@@ -126,7 +132,9 @@ def load_policy(path: str | Path) -> Policy:
         actor = build_actor(spec)
         actor.load_state_dict(payload["state_dict"])
         normalizer = ObsNormalizer.from_dict(payload["normalizer"])
+        envelope = (None if payload.get("envelope") is None
+                    else TrainingEnvelope.from_dict(payload["envelope"]))
     except (KeyError, TypeError, RuntimeError, ValueError) as exc:
         raise ValueError(f"{path}: incompatible policy contents ({exc})") from exc
     return Policy(actor, spec, normalizer, dict(payload.get("metadata", {})),
-                  float(payload.get("dt_s", 0.1)))
+                  float(payload.get("dt_s", 0.1)), envelope)

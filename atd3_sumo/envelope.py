@@ -1,0 +1,116 @@
+"""The training envelope: the range of observations a policy was trained on.
+
+A learned driver is only as good as the data it saw. NGSIM I-80 and US-101 are congested
+freeways (speeds under about 20 m/s); a driver asked to follow at 25 m/s extrapolates. Every
+policy file carries the envelope of its training observations, and every deployment tests
+each decision against it (:meth:`TrainingEnvelope.contains`), so that a user sees when the
+learned driver is outside what it knows.
+
+The envelope is per feature (speed, ΔV, gap; SI units, :data:`atd3_sumo.observation.FEATURES`):
+the full range and a set of percentiles. A decision is *inside* when the newest observation
+of its state lies within [low, high] for every feature, where low and high are the
+``bound_percentiles`` of the training observations (default 0.1 % and 99.9 %: a single
+outlier row does not widen what the driver "knows").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from atd3_sumo.observation import FEATURES, N_FEATURES
+
+PERCENTILES = (0.1, 1.0, 5.0, 50.0, 95.0, 99.0, 99.9)
+"""Percentiles stored per feature, %."""
+BOUND_PERCENTILES = (0.1, 99.9)
+"""Default (low, high) percentiles that bound the inside of the envelope, %."""
+
+
+@dataclass(frozen=True)
+class TrainingEnvelope:
+    """Per-feature range and percentiles of the observations a policy was trained on."""
+
+    minimum: tuple[float, float, float]
+    """Smallest training value per feature (m/s, m/s, m)."""
+    maximum: tuple[float, float, float]
+    """Largest training value per feature (m/s, m/s, m)."""
+    percentiles: dict[float, tuple[float, float, float]]
+    """Percentile (%) -> value per feature, for :data:`PERCENTILES`."""
+    bound_percentiles: tuple[float, float] = BOUND_PERCENTILES
+    """(low, high) percentiles, %, that bound the inside of the envelope."""
+    rows: int = 0
+    """Observations the envelope was fitted on."""
+
+    @classmethod
+    def fit(cls, observations: np.ndarray,
+            bound_percentiles: tuple[float, float] = BOUND_PERCENTILES) -> TrainingEnvelope:
+        """Fit to observations of shape (..., 3); NaN rows are ignored."""
+        flat = np.asarray(observations, dtype=np.float64).reshape(-1, N_FEATURES)
+        flat = flat[np.isfinite(flat).all(axis=1)]
+        if not len(flat):
+            raise ValueError("cannot fit a training envelope to no finite observation")
+        wanted = sorted(set(PERCENTILES) | set(bound_percentiles))
+        values = np.percentile(flat, wanted, axis=0)
+        return cls(
+            minimum=_triple(flat.min(axis=0)),
+            maximum=_triple(flat.max(axis=0)),
+            percentiles={float(p): _triple(v) for p, v in zip(wanted, values)},
+            bound_percentiles=(float(bound_percentiles[0]), float(bound_percentiles[1])),
+            rows=len(flat),
+        )
+
+    @property
+    def low(self) -> np.ndarray:
+        """Lower bound of the inside per feature, (3,)."""
+        return np.asarray(self.percentiles[self.bound_percentiles[0]])
+
+    @property
+    def high(self) -> np.ndarray:
+        """Upper bound of the inside per feature, (3,)."""
+        return np.asarray(self.percentiles[self.bound_percentiles[1]])
+
+    def contains(self, observations: np.ndarray) -> np.ndarray:
+        """Whether each observation (..., 3) lies inside on every feature; NaN is outside."""
+        obs = np.asarray(observations, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            return ((obs >= self.low) & (obs <= self.high)).all(axis=-1)
+
+    def to_dict(self) -> dict:
+        """JSON-able form (percentile keys as strings), with the feature names."""
+        return {
+            "features": list(FEATURES),
+            "minimum": list(self.minimum),
+            "maximum": list(self.maximum),
+            "percentiles": {repr(p): list(v) for p, v in self.percentiles.items()},
+            "bound_percentiles": list(self.bound_percentiles),
+            "rows": self.rows,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainingEnvelope:
+        """Inverse of :meth:`to_dict`; refuses a different feature layout."""
+        if list(d.get("features", [])) != list(FEATURES):
+            raise ValueError(f"envelope features {d.get('features')} differ from {FEATURES}")
+        percentiles = {float(p): _triple(v) for p, v in d["percentiles"].items()}
+        bounds = (float(d["bound_percentiles"][0]), float(d["bound_percentiles"][1]))
+        missing = [p for p in bounds if p not in percentiles]
+        if missing:
+            raise ValueError(f"envelope lacks its bound percentiles {missing}")
+        return cls(_triple(d["minimum"]), _triple(d["maximum"]), percentiles, bounds,
+                   int(d.get("rows", 0)))
+
+    def describe(self) -> str:
+        """One line per feature: the inside bounds and the full range, with units."""
+        units = {"speed_mps": "m/s", "dv_mps": "m/s", "gap_m": "m"}
+        lo_p, hi_p = self.bound_percentiles
+        return "\n".join(
+            f"{name:10s} inside {lo:7.2f} .. {hi:7.2f} {units[name]} (p{lo_p:g}..p{hi_p:g}); "
+            f"range {mn:7.2f} .. {mx:7.2f}"
+            for name, lo, hi, mn, mx in zip(FEATURES, self.low, self.high, self.minimum,
+                                            self.maximum))
+
+
+def _triple(values) -> tuple[float, float, float]:
+    a, b, c = (float(x) for x in values)
+    return (a, b, c)

@@ -1,0 +1,70 @@
+"""The training envelope: fitted by hand-checkable percentiles, tested per feature, saved."""
+
+import numpy as np
+import pytest
+
+from atd3_sumo.envelope import TrainingEnvelope
+from atd3_sumo.models.actors import ActorSpec, build_actor
+from atd3_sumo.observation import ObsNormalizer
+from atd3_sumo.policy_file import Policy, load_policy
+
+
+def _grid():
+    # speeds 0..10, dv -1..1, gap 5..25 on 1001 rows: percentiles are exact grid points
+    t = np.linspace(0.0, 1.0, 1001)
+    return np.stack([10 * t, 2 * t - 1, 5 + 20 * t], axis=-1)
+
+
+def test_fit_range_percentiles_and_bounds():
+    env = TrainingEnvelope.fit(_grid(), bound_percentiles=(1.0, 99.0))
+    assert env.minimum == (0.0, -1.0, 5.0) and env.maximum == (10.0, 1.0, 25.0)
+    np.testing.assert_allclose(env.percentiles[50.0], (5.0, 0.0, 15.0))
+    np.testing.assert_allclose(env.low, (0.1, -0.98, 5.2))
+    np.testing.assert_allclose(env.high, (9.9, 0.98, 24.8))
+    assert env.rows == 1001
+
+
+def test_contains_every_feature_and_nan_is_outside():
+    env = TrainingEnvelope.fit(_grid(), bound_percentiles=(1.0, 99.0))
+    obs = np.array([[5.0, 0.0, 15.0],     # inside
+                    [9.95, 0.0, 15.0],    # speed above p99
+                    [5.0, -0.99, 15.0],   # dv below p1
+                    [5.0, 0.0, 30.0],     # gap beyond the range
+                    [np.nan, 0.0, 15.0]])
+    assert env.contains(obs).tolist() == [True, False, False, False, False]
+    assert env.contains(obs.reshape(5, 1, 3)).shape == (5, 1)
+
+
+def test_fit_ignores_nan_rows_and_refuses_no_data():
+    grid = _grid()
+    with_nan = np.concatenate([grid, np.full((3, 3), np.nan)])
+    assert TrainingEnvelope.fit(with_nan) == TrainingEnvelope.fit(grid)
+    with pytest.raises(ValueError, match="no finite observation"):
+        TrainingEnvelope.fit(np.full((4, 3), np.nan))
+
+
+def test_policy_file_round_trip(tmp_path):
+    env = TrainingEnvelope.fit(_grid())
+    spec = ActorSpec()
+    policy = Policy(build_actor(spec), spec, ObsNormalizer.identity(), envelope=env)
+    policy.save(tmp_path / "p.pt")
+    assert load_policy(tmp_path / "p.pt").envelope == env
+    policy.envelope = None
+    policy.save(tmp_path / "old.pt")
+    assert load_policy(tmp_path / "old.pt").envelope is None
+
+
+def test_dict_refuses_other_features():
+    d = TrainingEnvelope.fit(_grid()).to_dict()
+    d["features"] = ["a", "b", "c"]
+    with pytest.raises(ValueError, match="features"):
+        TrainingEnvelope.from_dict(d)
+
+
+def test_shipped_policy_carries_its_envelope():
+    from atd3_sumo.data.paths import REPO_ROOT
+
+    env = load_policy(REPO_ROOT / "policies" / "atd3_ngsim.pt").envelope
+    assert env is not None
+    # NGSIM is congested: nothing it knows is near highway speed
+    assert 10.0 < env.high[0] < 20.0 and env.maximum[0] < 25.0
