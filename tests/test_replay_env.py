@@ -7,7 +7,8 @@ from gymnasium.utils.env_checker import check_env
 from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.envs.batched_replay import BatchedReplay
 from atd3_sumo.envs.replay_env import CarFollowingReplayEnv
-from atd3_sumo.evaluation.closed_loop import evaluate, rollout, score
+from atd3_sumo.envs.rollout import rollout
+from atd3_sumo.evaluation.closed_loop import evaluate, score
 
 
 @pytest.fixture(scope="module")

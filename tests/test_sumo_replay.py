@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from atd3_sumo.evaluation.closed_loop import rollout
+from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.sumo.replay import FOLLOWER, ReplayHook, load_replay_episode
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import load_scenario

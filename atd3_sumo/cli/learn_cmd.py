@@ -98,8 +98,8 @@ def _evaluate(args) -> int:
 
 
 def _attention(args) -> int:
+    from atd3_sumo.envs.rollout import rollout
     from atd3_sumo.evaluation.attention import attention_findings, attention_table, plot_attention
-    from atd3_sumo.evaluation.closed_loop import rollout
     from atd3_sumo.observation import HISTORY_STEPS
     from atd3_sumo.policy_file import load_policy
 

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.evaluation.closed_loop import Rollout
+from atd3_sumo.envs.rollout import Rollout
 
 
 def beta_columns(history: int) -> list[str]:

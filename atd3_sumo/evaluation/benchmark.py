@@ -34,7 +34,8 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.evaluation.closed_loop import DriverModel, evaluate, rollout
+from atd3_sumo.envs.rollout import DriverModel, rollout
+from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.evaluation.figures import plot_attention_over_time, plot_speed_traces
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.evaluation.closed_loop import rollout, score
+from atd3_sumo.envs.rollout import rollout
+from atd3_sumo.evaluation.closed_loop import score
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.policy_file import Policy
 

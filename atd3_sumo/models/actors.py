@@ -68,8 +68,11 @@ class AttentionActor(nn.Module):
     def forward(self, states: torch.Tensor):
         states = states[:, -self.spec.history_steps :]
         hidden, _ = self.encoder(states)  # (B, T, H)
-        final = hidden[:, -1:].expand_as(hidden)
-        scores = self.w2(torch.tanh(self.w1(torch.cat([final, hidden], dim=-1)))).squeeze(-1)
+        # W1 [h_f; h_j] = W1_f h_f + W1_j h_j + b: the h_f half once per state, not per step
+        h = hidden.shape[-1]
+        w_final, w_step = self.w1.weight[:, :h], self.w1.weight[:, h:]
+        pre = (hidden[:, -1] @ w_final.T + self.w1.bias)[:, None] + hidden @ w_step.T
+        scores = self.w2(torch.tanh(pre)).squeeze(-1)
         beta = torch.softmax(scores, dim=-1)
         context = torch.einsum("bt,bth->bh", beta, hidden)
         accel = bounded_accel(self.head(context).squeeze(-1),

@@ -22,7 +22,7 @@ import numpy as np
 from deap import algorithms, base, creator, tools
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.evaluation.closed_loop import rollout
+from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams, idm_accel
 
