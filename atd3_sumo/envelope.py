@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atd3_sumo.observation import FEATURES, N_FEATURES
+from atd3_sumo.observation import FEATURES, N_FEATURES, make_observation
 
 PERCENTILES = (0.1, 1.0, 5.0, 50.0, 95.0, 99.0, 99.9)
 """Percentiles stored per feature, %."""
@@ -59,6 +59,12 @@ class TrainingEnvelope:
             bound_percentiles=(float(bound_percentiles[0]), float(bound_percentiles[1])),
             rows=len(flat),
         )
+
+    @classmethod
+    def of(cls, episodes) -> TrainingEnvelope:
+        """The envelope of every row of an :class:`~atd3_sumo.data.episode_set.EpisodeSet`."""
+        return cls.fit(make_observation(episodes.speed_mps, episodes.leader_speed_mps,
+                                        episodes.gap_m))
 
     @property
     def low(self) -> np.ndarray:

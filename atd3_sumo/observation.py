@@ -22,6 +22,16 @@ HISTORY_STEPS = 10
 """T: observations in a state (1 s reaction time at 0.1 s steps)."""
 
 
+def warmup_steps(history_steps: int) -> int:
+    """Observed rows before the first simulated step of an episode.
+
+    Every model is warmed up on the same observed rows and judged on the same simulated
+    ones: at least :data:`HISTORY_STEPS`, more for a model that reads a longer history
+    (one that reads fewer, such as DDPG's single observation, just looks at less).
+    """
+    return max(HISTORY_STEPS, int(history_steps))
+
+
 def make_observation(speed_mps, leader_speed_mps, gap_m):
     """Stack (V_F, V_L - V_F, ΔS) into observations of shape (..., 3), float32.
 
@@ -58,8 +68,13 @@ class ObsNormalizer:
         """No normalisation."""
         return cls((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
 
-    def __call__(self, observations: np.ndarray) -> np.ndarray:
-        """Normalise observations of shape (..., 3); returns float32."""
+    def __call__(self, observations):
+        """Normalise observations of shape (..., 3): float32 numpy in, float32 numpy out;
+        a torch tensor in gives a (differentiable) tensor out."""
+        if isinstance(observations, torch.Tensor):
+            mean = torch.tensor(self.mean, dtype=observations.dtype)
+            std = torch.tensor(self.std, dtype=observations.dtype)
+            return (observations - mean) / std
         mean = np.asarray(self.mean, dtype=np.float32)
         std = np.asarray(self.std, dtype=np.float32)
         return ((np.asarray(observations, dtype=np.float32) - mean) / std).astype(np.float32)
@@ -74,6 +89,13 @@ class ObsNormalizer:
         if list(d.get("features", [])) != list(FEATURES):
             raise ValueError(f"normaliser features {d.get('features')} differ from {FEATURES}")
         return cls(tuple(map(float, d["mean"])), tuple(map(float, d["std"])))
+
+
+def fit_normalizer(episodes) -> ObsNormalizer:
+    """The normaliser of every trainer: fitted to every observed row of the training
+    episodes (an :class:`~atd3_sumo.data.episode_set.EpisodeSet`)."""
+    return ObsNormalizer.fit(make_observation(episodes.speed_mps, episodes.leader_speed_mps,
+                                              episodes.gap_m))
 
 
 def sliding_states(observations: np.ndarray, history: int = HISTORY_STEPS) -> np.ndarray:

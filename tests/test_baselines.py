@@ -18,7 +18,6 @@ from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.models.actors import build_actor
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams, idm_accel
-from atd3_sumo.policy_file import Policy
 from atd3_sumo.training import idm_calibration
 from atd3_sumo.training.idm_calibration import (
     IDM_BOUNDS,
@@ -31,13 +30,8 @@ from atd3_sumo.training.idm_calibration import (
     population_rmspe,
     unit_from_params,
 )
-from atd3_sumo.training.supervised import (
-    SupervisedConfig,
-    decision_samples,
-    rollout_speed_loss,
-    train_supervised,
-)
-from atd3_sumo.training.td3 import TD3Config, fit_normalizer
+from atd3_sumo.training.supervised import SupervisedConfig, decision_samples, train_supervised
+from atd3_sumo.training.td3 import TD3Config
 
 TRUE_IDM = IDMParams(desired_speed_mps=22.0, time_headway_s=1.0, min_gap_m=3.0,
                      max_accel_mps2=1.6, comfort_decel_mps2=2.0, delta=4.0)
@@ -120,8 +114,11 @@ def test_every_network_method_maps_states_to_one_accel_each(method):
 
 def test_ddpg_is_a_configuration_of_the_td3_base():
     base = BenchmarkConfig(td3=TD3Config(epochs=7, actor_lr=3e-4))
-    atd3, ddpg, ddpgrt = (method_config(base, m, seed=2) for m in ("ATD3", "DDPG", "DDPGRT"))
+    atd3, ddpg, ddpgrt = (method_config(base, m, seed=2)
+                          for m in ("ATD3-scratch", "DDPG", "DDPGRT"))
     assert atd3 == replace(base.td3, seed=2)
+    assert TD3Config.ddpg(epochs=7) == replace(TD3Config(epochs=7), n_critics=1, policy_delay=1,
+                                               target_noise_std_mps2=0.0)
     for cfg in (ddpg, ddpgrt):
         assert (cfg.n_critics, cfg.policy_delay, cfg.target_noise_std_mps2) == (1, 1, 0.0)
         assert (cfg.epochs, cfg.actor_lr, cfg.seed) == (7, 3e-4, 2)  # the rest is shared
@@ -131,8 +128,7 @@ def test_ddpg_is_a_configuration_of_the_td3_base():
 @pytest.mark.parametrize("method", list(SUPERVISED_ACTORS))
 def test_supervised_training_is_seeded_and_keeps_its_best_epoch(method, tiny_split):
     cfg = replace(method_config(BenchmarkConfig(), method, seed=1), epochs=2,
-                  max_batches_per_epoch=3, rollout_batches_per_epoch=2, rollout_steps=20,
-                  batch_size=16)
+                  max_batches_per_epoch=3, batch_size=16)
     a, b = (train_supervised(cfg, tiny_split, tiny_split) for _ in range(2))
     for pa, pb in zip(a.policy.actor.parameters(), b.policy.actor.parameters(), strict=True):
         assert torch.equal(pa, pb)
@@ -147,27 +143,3 @@ def test_supervised_fit_lowers_the_acceleration_error(tiny_split):
                            batch_size=64)
     history = train_supervised(cfg, tiny_split, tiny_split).history
     assert history[-1]["train_mse_m2ps4"] < history[0]["train_mse_m2ps4"]
-
-
-def test_closed_loop_training_lowers_the_rollout_error(tiny_split):
-    cfg = SupervisedConfig(mode="closed_loop", epochs=3, rollout_steps=30, batch_size=16,
-                           rollout_batches_per_epoch=6, patience_epochs=3)
-    history = train_supervised(cfg, tiny_split, tiny_split).history
-    assert history[-1]["train_rollout_rmspe2"] < history[0]["train_rollout_rmspe2"]
-
-
-def test_rollout_loss_is_the_closed_loop_rmspe_squared(tiny_split):
-    """The differentiable rollout and the numpy replay are the same simulation."""
-    spec = replace(SupervisedConfig().actor, hidden_size=8)
-    torch.manual_seed(0)
-    policy = Policy(build_actor(spec), spec, fit_normalizer(tiny_split))
-    as_tensor = [torch.as_tensor(np.asarray(a, dtype=np.float32)) for a in
-                 (tiny_split.speed_mps, tiny_split.leader_speed_mps, tiny_split.gap_m)]
-    loss = rollout_speed_loss(policy.actor, policy.normalizer, *as_tensor, HISTORY_STEPS,
-                              tiny_split.dt_s)
-    assert loss.item() ** 0.5 == pytest.approx(evaluate(policy, tiny_split).rmspe, rel=1e-4)
-
-
-def test_unknown_supervised_mode_is_refused():
-    with pytest.raises(ValueError, match="mode"):
-        SupervisedConfig(mode="sideways")

@@ -12,9 +12,18 @@ Methods (hidden size 100, inputs (V_F, ΔV, ΔS) in SI units, as ATD3):
 - RNN: a GRU over the last 10 observations, supervised (the paper's table calls it RNN);
 - Attn: the ATD3 actor network, supervised; Attn-CL: the same network trained on
   closed-loop rollouts (differentiable replay), ours;
+- IDM-oracle: IDM calibrated by CMA-ES on each TEST driver's own data; no deployable model
+  can be this (it is fitted on what it is scored on): it measures how much of a shared
+  model's error is heterogeneity between drivers;
+- Attn-CL: the attention actor trained on closed-loop rollouts over the full horizon
+  (:mod:`atd3_sumo.training.closed_loop`, ours: the shipped recipe's first stage);
 - DDPG / DDPGRT: the TD3 trainer configured as DDPG (one critic, no policy delay, no target
   smoothing) with the MLP actor over 1 / 10 observations;
-- ATD3: the TD3 trainer with the attention actor.
+- ATD3-scratch: the TD3 trainer with the attention actor, from a random actor, the paper's
+  settings;
+- ATD3: TD3 started from the same seed's Attn-CL actor, critics warmed up first, the actor
+  anchored to where it started (TD3+BC form).
+RMSPE figures carry bootstrap 95 % intervals over test drivers.
 Per (method, seed) the trained model and its test metrics are kept under ``out/runs`` and
 ``out/models`` and reused by a later run with the same configuration, so a long run that
 stops can be continued.
@@ -33,28 +42,39 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.rollout import DriverModel, rollout
-from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.evaluation.closed_loop import bootstrap_rmspe, driver_sums, score
 from atd3_sumo.evaluation.figures import plot_attention_over_time, plot_speed_traces
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.torch_threads import one_torch_thread
+from atd3_sumo.training.closed_loop import (
+    ClosedLoopConfig,
+    WindowSource,
+    train_closed_loop,
+    window_source,
+)
 from atd3_sumo.training.idm_calibration import (
     CMAConfig,
     GAConfig,
     IDMDriver,
     calibrate_cma,
     calibrate_ga,
+    calibrate_per_driver,
 )
 from atd3_sumo.training.supervised import SupervisedConfig, train_supervised
 from atd3_sumo.training.td3 import TD3Config, train_td3
 
-IDM_METHODS = ("IDM", "IDM-CMA")
-METHODS = ("IDM", "IDM-CMA", "ANN", "ANNRT", "RNN", "Attn", "Attn-CL", "DDPG", "DDPGRT", "ATD3")
-"""Table rows, in the paper's order; IDM-CMA (IDM by CMA-ES) and Attn-CL (the attention
-network trained on closed-loop rollouts) are ours, beside the paper's methods."""
+FINETUNE_TD3 = TD3Config.from_closed_loop()
+
+IDM_METHODS = ("IDM", "IDM-CMA", "IDM-oracle")
+METHODS = ("IDM", "IDM-CMA", "IDM-oracle", "ANN", "ANNRT", "RNN", "Attn", "Attn-CL", "DDPG",
+           "DDPGRT", "ATD3-scratch", "ATD3")
+"""Table rows, in the paper's order; IDM-CMA, IDM-oracle, Attn-CL and ATD3 from Attn-CL are
+ours, beside the paper's methods (its ATD3 is ATD3-scratch here)."""
 PAPER_RMSPE_PCT = {"IDM": 13.28, "ANN": 9.04, "ANNRT": 8.56, "RNN": 8.50, "Attn": 8.09,
                    "DDPG": 8.10, "DDPGRT": 7.82, "ATD3": 7.55}
 """Table 1 of Fu, Gao & Wu (NGSIM), RMSPE of speed, %."""
@@ -62,15 +82,12 @@ FOLLOWNET = {"IDM": ("IDM", 54.97, None), "ANN": ("NN", 29.00, 3.46),
              "RNN": ("LSTM", 23.86, 17.30), "DDPG": ("DDPG", 46.93, None)}
 """FollowNet (Chen et al. 2023) on NGSIM, by our closest method: (their model, spacing MSE
 m², collision rate ‰ or None where not reported)."""
-SUPERVISED_ACTORS = {"ANN": ("mlp", 1, "open_loop"),
-                     "ANNRT": ("mlp", HISTORY_STEPS, "open_loop"),
-                     "RNN": ("gru", HISTORY_STEPS, "open_loop"),
-                     "Attn": ("attention", HISTORY_STEPS, "open_loop"),
-                     "Attn-CL": ("attention", HISTORY_STEPS, "closed_loop")}
-"""Supervised methods: (actor architecture, observations read, training mode)."""
+SUPERVISED_ACTORS = {"ANN": ("mlp", 1), "ANNRT": ("mlp", HISTORY_STEPS),
+                     "RNN": ("gru", HISTORY_STEPS), "Attn": ("attention", HISTORY_STEPS)}
+"""Open-loop supervised methods: (actor architecture, observations read)."""
 RL_ACTORS = {"DDPG": ("mlp", 1), "DDPGRT": ("mlp", HISTORY_STEPS),
-             "ATD3": ("attention", HISTORY_STEPS)}
-"""Methods trained by the TD3 code: (actor architecture, observations read)."""
+             "ATD3-scratch": ("attention", HISTORY_STEPS)}
+"""Methods trained by the TD3 code from a random actor: (architecture, observations read)."""
 
 
 @dataclass(frozen=True)
@@ -90,8 +107,15 @@ class BenchmarkConfig:
     """IDM-CMA's CMA-ES (its seed is replaced per run)."""
     supervised: SupervisedConfig = field(default_factory=SupervisedConfig)
     """Base of ANN, ANNRT, RNN, Attn: each replaces the actor's architecture and history."""
+    closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)
+    """Attn-CL (its seed is replaced per run)."""
     td3: TD3Config = field(default_factory=TD3Config)
-    """Base of ATD3; DDPG and DDPGRT replace the critic count, delay, smoothing and actor."""
+    """Base of ATD3-scratch; DDPG and DDPGRT are its DDPG form with the MLP actor."""
+    td3_from_closed_loop: TD3Config = field(default_factory=lambda: FINETUNE_TD3)
+    """ATD3: TD3 from the same seed's Attn-CL actor (its seed is replaced per run)."""
+    oracle_cma: CMAConfig = field(default_factory=lambda: CMAConfig(population=10,
+                                                                    iterations=30))
+    """IDM-oracle's CMA-ES, run once per test driver."""
     max_train_episodes: int | None = None
     """Use only the first this many training (and validation) episodes; None: all."""
     max_test_episodes: int | None = None
@@ -111,10 +135,15 @@ class BenchmarkConfig:
             seeds=1,
             ga=GAConfig(population=6, generations=2),
             cma=CMAConfig(population=6, iterations=2),
-            supervised=SupervisedConfig(epochs=2, max_batches_per_epoch=5,
-                                        rollout_batches_per_epoch=2, rollout_steps=20),
+            oracle_cma=CMAConfig(population=6, iterations=2),
+            supervised=SupervisedConfig(epochs=2, max_batches_per_epoch=5),
+            closed_loop=ClosedLoopConfig(phases=((20, 2), (40, 1)), batch_size=8,
+                                         all_rows=False, eval_every_updates=2),
             td3=TD3Config(epochs=2, cycles_per_epoch=3, env_batch=8, updates_per_cycle=2,
                           batch_size=16),
+            td3_from_closed_loop=TD3Config(epochs=2, cycles_per_epoch=3, env_batch=8,
+                                           updates_per_cycle=2, batch_size=16,
+                                           critic_warmup_epochs=1, anchor_weight=1.0),
             max_train_episodes=8,
             max_test_episodes=4,
         )
@@ -127,30 +156,48 @@ def method_config(config: BenchmarkConfig, method: str, seed: int):
         return replace(config.ga, seed=seed)
     if method == "IDM-CMA":
         return replace(config.cma, seed=seed)
+    if method == "IDM-oracle":
+        return replace(config.oracle_cma, seed=seed)
+    if method == "Attn-CL":
+        return replace(config.closed_loop, seed=seed)
+    if method == "ATD3":
+        return replace(config.td3_from_closed_loop, seed=seed)
     if method in SUPERVISED_ACTORS:
-        arch, history, mode = SUPERVISED_ACTORS[method]
+        arch, history = SUPERVISED_ACTORS[method]
         actor = replace(config.supervised.actor, architecture=arch, history_steps=history)
-        return replace(config.supervised, actor=actor, seed=seed, mode=mode)
+        return replace(config.supervised, actor=actor, seed=seed)
     arch, history = RL_ACTORS[method]
     td3 = replace(config.td3, actor=replace(config.td3.actor, architecture=arch,
                                             history_steps=history), seed=seed)
-    if method == "ATD3":
-        return td3
-    return replace(td3, n_critics=1, policy_delay=1, target_noise_std_mps2=0.0)  # DDPG
+    return td3 if method == "ATD3-scratch" else td3.as_ddpg()
 
 
-def train_method(method: str, method_cfg, train: EpisodeSet, validation: EpisodeSet,
+def train_method(method: str, method_cfg, splits: tuple[EpisodeSet, EpisodeSet, EpisodeSet],
+                 windows: WindowSource, start_from=None,
                  progress: bool = False) -> tuple[DriverModel, float, dict]:
-    """Train one method: (driver model, training time s, JSON-able training record)."""
+    """Train one method: (driver model, training time s, JSON-able training record).
+
+    ``windows`` feeds Attn-CL's rollouts; ``start_from`` is the policy ATD3 starts from.
+    IDM-oracle is fitted on the test split itself (see the module docstring).
+    """
+    train, validation, test = splits
     start = time.perf_counter()
+    if method == "IDM-oracle":
+        driver, per_driver = calibrate_per_driver(test, method_cfg)
+        return driver, time.perf_counter() - start, {
+            "per_driver_params": {d: asdict(p) for d, p in per_driver.items()}}
     if method in IDM_METHODS:
         result = (calibrate_ga if method == "IDM" else calibrate_cma)(train, method_cfg)
         return result.driver, time.perf_counter() - start, result.to_json()
-    if method in SUPERVISED_ACTORS:
+    if method == "Attn-CL":
+        result = train_closed_loop(method_cfg, windows, train, validation, progress)
+        record = {"history": result.history}
+    elif method in SUPERVISED_ACTORS:
         result = train_supervised(method_cfg, train, validation, progress)
         record = {"history": result.history, "best_epoch": result.best_epoch}
     else:
-        result = train_td3(method_cfg, train, validation, progress=progress)
+        result = train_td3(method_cfg, train, validation, progress=progress,
+                           init_policy=start_from)
         record = {"history": result.history}
     return result.policy, time.perf_counter() - start, record
 
@@ -167,48 +214,100 @@ def _config_json(method_cfg) -> dict:
     return json.loads(json.dumps(asdict(method_cfg), default=str))
 
 
-def _run_one(method, seed, config, splits, out: Path, progress) -> tuple[dict, DriverModel]:
-    """Train and score one (method, seed), or reuse what an earlier identical run left."""
+def _idm_driver(method: str, record: dict, test: EpisodeSet) -> IDMDriver:
+    """The calibrated IDM a run record holds (per test driver for the oracle)."""
+    if method == "IDM-oracle":
+        per = {d: IDMParams(**p) for d, p in record["per_driver_params"].items()}
+        rows = np.stack([per[str(d)].as_array() for d in test.driver_id])
+        return IDMDriver(IDMParams(*rows.T))
+    return IDMDriver(IDMParams(**record["params"]))
+
+
+def _run_one(method, seed, config, splits, windows, out: Path, progress):
+    """Train and score one (method, seed), or reuse what an earlier identical run left
+    (same configuration, data and code version). Returns (row, driver, driver sums)."""
     train, validation, test = splits
     method_cfg = method_config(config, method, seed)
-    cfg_json = _config_json(method_cfg)
+    cfg_json = {"method": _config_json(method_cfg), "code_version": __version__}
     data_digest = hashlib.sha256("".join(s.digest() for s in splits).encode()).hexdigest()
     run_path = out / "runs" / f"{method}-seed{seed}.json"
     model_path = out / "models" / f"{method}-seed{seed}.pt"
     if run_path.is_file():
         old = json.loads(run_path.read_text())
         if old["config"] == cfg_json and old["data_digest"] == data_digest:
-            driver = (IDMDriver(IDMParams(**old["record"]["params"])) if method in IDM_METHODS
+            driver = (_idm_driver(method, old["record"], test) if method in IDM_METHODS
                       else load_policy(model_path))
-            return old["row"], driver
-    driver, train_time_s, record = train_method(method, method_cfg, train, validation, progress)
+            return old["row"], driver, old["driver_sums"]
+    start_from = None
+    if method == "ATD3":  # TD3 starts from this seed's Attn-CL actor
+        start_from = _run_one("Attn-CL", seed, config, splits, windows, out, progress)[1]
+    driver, train_time_s, record = train_method(method, method_cfg, splits, windows,
+                                                start_from, progress)
     if method not in IDM_METHODS:
         driver.save(model_path)
-    metrics = evaluate(driver, test)
+    result = rollout(driver, test)
+    metrics = score(result, test)
+    sq_err, sq_obs = driver_sums(result.speed_mps, test.speed_mps[:, HISTORY_STEPS:],
+                                 test.driver_id)
+    drivers = np.unique(test.driver_id)
+    site_of = {d: s for d, s in zip(test.driver_id, test.site, strict=True)}
+    sums = {"drivers": drivers.tolist(), "site": [site_of[d] for d in drivers],
+            "sq_err": sq_err.tolist(), "sq_obs": sq_obs.tolist()}
     row = {
         "method": method, "seed": seed, "rmspe_pct": 100 * metrics.rmspe,
+        **{f"rmspe_pct_{site}": 100 * score(result.subset(test.site == site),
+                                            test.subset(test.site == site)).rmspe
+           for site in np.unique(test.site)},
         "spacing_rmse_m": metrics.spacing_rmse_m, "spacing_mse_m2": metrics.spacing_mse_m2,
         "collision_rate_permille": 1000 * metrics.collisions / metrics.episodes,
         "collisions": metrics.collisions, "test_episodes": metrics.episodes,
         "test_drivers": metrics.drivers, "train_time_s": train_time_s,
     }
     _write_atomic(run_path, json.dumps({"row": row, "config": cfg_json, "data_digest": data_digest,
-                                        "record": record}, indent=1, default=float))
-    return row, driver
+                                        "driver_sums": sums, "record": record},
+                                       indent=1, default=float))
+    return row, driver, sums
 
 
-def summarise(runs: pd.DataFrame) -> pd.DataFrame:
-    """One row per method: mean (and std of RMSPE) over seeds, beside the published numbers."""
+def rmspe_intervals(sums: list[dict]) -> dict[str, tuple[float, float]]:
+    """Bootstrap 95 % intervals (%) of one method's mean-over-seeds RMSPE, pooled and per
+    site, resampling test drivers (:func:`~atd3_sumo.evaluation.closed_loop.bootstrap_rmspe`)."""
+    site = np.array(sums[0]["site"])
+    err = np.array([s["sq_err"] for s in sums])
+    obs = np.array(sums[0]["sq_obs"])
+    out = {"all": bootstrap_rmspe(err, obs)}
+    for name in np.unique(site):
+        here = site == name
+        out[str(name)] = bootstrap_rmspe(err[:, here], obs[here])
+    return {k: (100 * lo, 100 * hi) for k, (lo, hi) in out.items()}
+
+
+def summarise(runs: pd.DataFrame,
+              intervals: dict[str, dict[str, tuple[float, float]]] | None = None) -> pd.DataFrame:
+    """One row per method: means over seeds (std of the pooled RMSPE), per-site RMSPE and its
+    ratio to IDM-CMA on the same site, bootstrap intervals (:func:`rmspe_intervals`), beside
+    the published numbers."""
     g = runs.groupby("method", sort=False)
+    sites = sorted(c.removeprefix("rmspe_pct_") for c in runs.columns
+                   if c.startswith("rmspe_pct_"))
     table = pd.DataFrame({
         "rmspe_pct_mean": g.rmspe_pct.mean(),
         "rmspe_pct_std": g.rmspe_pct.std(ddof=1),
+        **{f"rmspe_pct_{site}": g[f"rmspe_pct_{site}"].mean() for site in sites},
         "spacing_rmse_m": g.spacing_rmse_m.mean(),
         "spacing_mse_m2": g.spacing_mse_m2.mean(),
         "collision_rate_permille": g.collision_rate_permille.mean(),
+        "collisions_max": g.collisions.max(),
         "train_time_s": g.train_time_s.mean(),
         "seeds": g.seed.count(),
     })
+    for site in sites:
+        idm = table[f"rmspe_pct_{site}"].get("IDM-CMA", np.nan)
+        table[f"x_idm_cma_{site}"] = table[f"rmspe_pct_{site}"] / idm
+    for key in ("all", *sites):
+        for end, col in ((0, "lo"), (1, "hi")):
+            table[f"ci95_{col}_{key}"] = [
+                (intervals or {}).get(m, {}).get(key, (np.nan, np.nan))[end] for m in table.index]
     follownet = [FOLLOWNET.get(m, ("", np.nan, None)) for m in table.index]
     table["paper_rmspe_pct"] = [PAPER_RMSPE_PCT.get(m, np.nan) for m in table.index]
     table["follownet_model"] = [f[0] for f in follownet]
@@ -222,22 +321,39 @@ def _fmt(x, digits=2) -> str:
     return "n/a" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{digits}f}"
 
 
+def _ci(r: dict, key: str) -> str:
+    lo, hi = r[f"ci95_lo_{key}"], r[f"ci95_hi_{key}"]
+    return "" if np.isnan(lo) else f" [{lo:.2f}, {hi:.2f}]"
+
+
 def table_markdown(table: pd.DataFrame, header: str) -> str:
-    """Table 1 as Markdown: ours beside the paper's RMSPE and FollowNet's spacing/collisions."""
+    """Table 1 as Markdown (ours beside the paper's RMSPE and FollowNet's spacing and
+    collisions), then the per-site table with each method's ratio to IDM-CMA."""
     lines = [header, "",
-             "| Method | RMSPE % (ours, mean ± std) | RMSPE % (paper) | spacing RMSE, m | "
-             "spacing MSE, m² | FollowNet MSE, m² | collisions, ‰ | FollowNet collisions, ‰ "
-             "| training time, s | seeds |",
+             "| Method | RMSPE % (mean ± std over seeds) [95 % CI over drivers] | RMSPE % "
+             "(paper) | spacing RMSE, m | spacing MSE, m² | FollowNet MSE, m² | collisions, ‰ "
+             "| FollowNet collisions, ‰ | training time, s | seeds |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in table.itertuples():
-        follownet = (f"{_fmt(r.follownet_spacing_mse_m2)} ({r.follownet_model})"
-                     if r.follownet_model else "")
+    records = table.to_dict("records")
+    for r in records:
+        follownet = (f"{_fmt(r['follownet_spacing_mse_m2'])} ({r['follownet_model']})"
+                     if r["follownet_model"] else "")
         lines.append(
-            f"| {r.method} | {_fmt(r.rmspe_pct_mean)} ± {_fmt(r.rmspe_pct_std)} "
-            f"| {_fmt(r.paper_rmspe_pct)} | {_fmt(r.spacing_rmse_m)} | {_fmt(r.spacing_mse_m2)} "
-            f"| {follownet} | {_fmt(r.collision_rate_permille, 1)} "
-            f"| {_fmt(r.follownet_collision_rate_permille, 2) if r.follownet_model else ''} "
-            f"| {_fmt(r.train_time_s, 0)} | {r.seeds} |")
+            f"| {r['method']} | {_fmt(r['rmspe_pct_mean'])} ± {_fmt(r['rmspe_pct_std'])}"
+            f"{_ci(r, 'all')} | {_fmt(r['paper_rmspe_pct'])} | {_fmt(r['spacing_rmse_m'])} "
+            f"| {_fmt(r['spacing_mse_m2'])} | {follownet} "
+            f"| {_fmt(r['collision_rate_permille'], 1)} "
+            f"| {_fmt(r['follownet_collision_rate_permille']) if r['follownet_model'] else ''} "
+            f"| {_fmt(r['train_time_s'], 0)} | {r['seeds']} |")
+    sites = [c.removeprefix("x_idm_cma_") for c in table.columns if c.startswith("x_idm_cma_")]
+    lines += ["", "Per site, mean over seeds [95 % CI over drivers], and the ratio to IDM-CMA "
+              "on the same site:", "",
+              "| Method | " + " | ".join(f"{s} RMSPE % | ×IDM-CMA" for s in sites) + " |",
+              "|---|" + "---|---|" * len(sites)]
+    for r in records:
+        cells = [f"{_fmt(r[f'rmspe_pct_{s}'])}{_ci(r, s)} | {_fmt(r[f'x_idm_cma_{s}'])}"
+                 for s in sites]
+        lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -273,20 +389,27 @@ def write_figures(drivers: dict[str, DriverModel], test: EpisodeSet, out: Path,
 
 
 def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: EpisodeSet,
-                  test: EpisodeSet, out: str | Path, progress: bool = True) -> pd.DataFrame:
-    """Train and score every method and seed; write runs.csv, table1.csv, table1.md, figures."""
+                  test: EpisodeSet, out: str | Path, progress: bool = True,
+                  cache_dir: Path | None = None) -> pd.DataFrame:
+    """Train and score every method and seed; write runs.csv, table1.csv, table1.md, figures.
+
+    ``cache_dir``: the prepared cache the splits came from (Attn-CL's windows of every
+    recorded row are cut from its sources)."""
     out = Path(out)
     n_train, n_test = config.max_train_episodes, config.max_test_episodes
     splits = (train.subset(np.arange(min(len(train), n_train or len(train)))),
               validation.subset(np.arange(min(len(validation), n_train or len(validation)))),
               test.subset(np.arange(min(len(test), n_test or len(test)))))
-    rows, first_seed_drivers = [], {}
+    windows = window_source(config.closed_loop, splits[0], cache_dir)
+    rows, first_seed_drivers, sums = [], {}, {}
     start = time.perf_counter()
     with one_torch_thread():
         for method in config.methods:
             for seed in range(config.first_seed, config.first_seed + config.seeds):
-                row, driver = _run_one(method, seed, config, splits, out, progress)
+                row, driver, run_sums = _run_one(method, seed, config, splits, windows, out,
+                                                 progress)
                 rows.append(row)
+                sums.setdefault(method, []).append(run_sums)
                 if seed == config.first_seed:
                     first_seed_drivers[method] = driver
                 if progress:
@@ -294,7 +417,7 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
                           f"collisions {row['collisions']}/{row['test_episodes']}, "
                           f"trained in {row['train_time_s']:.0f} s", flush=True)
         runs = pd.DataFrame(rows)
-        table = summarise(runs)
+        table = summarise(runs, {m: rmspe_intervals(v) for m, v in sums.items()})
         _write_atomic(out / "runs.csv", runs.to_csv(index=False))
         _write_atomic(out / "table1.csv", table.to_csv(index=False))
         header = (f"Closed-loop results on {len(splits[2])} test episodes "

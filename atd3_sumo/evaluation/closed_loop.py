@@ -36,6 +36,8 @@ class Metrics:
     """Distinct drivers evaluated."""
     per_driver_rmspe: dict
     """RMSPE per driver id, fraction."""
+    rmspe_ci95: tuple[float, float]
+    """Bootstrap 95 % interval of the pooled RMSPE over drivers (:func:`bootstrap_rmspe`)."""
 
     def to_json(self) -> dict:
         """The evaluate command's schema."""
@@ -46,6 +48,7 @@ class Metrics:
             "collisions": self.collisions,
             "episodes": self.episodes,
             "drivers": self.drivers,
+            "rmspe_ci95": list(self.rmspe_ci95),
             "per_driver": self.per_driver_rmspe,
         }
 
@@ -59,6 +62,7 @@ def score(result: Rollout, episodes: EpisodeSet, history: int = HISTORY_STEPS) -
     for driver in np.unique(episodes.driver_id):
         rows = episodes.driver_id == driver
         per_driver[str(driver)] = rmspe(result.speed_mps[rows], obs_speed[rows])
+    sq_err, sq_obs = driver_sums(result.speed_mps, obs_speed, episodes.driver_id)
     return Metrics(
         rmspe=rmspe(result.speed_mps, obs_speed),
         spacing_rmse_m=float(np.sqrt(mse_gap)),
@@ -67,7 +71,36 @@ def score(result: Rollout, episodes: EpisodeSet, history: int = HISTORY_STEPS) -
         episodes=len(episodes),
         drivers=len(per_driver),
         per_driver_rmspe=per_driver,
+        rmspe_ci95=bootstrap_rmspe(sq_err[None], sq_obs),
     )
+
+
+def driver_sums(sim_speed_mps: np.ndarray, obs_speed_mps: np.ndarray,
+                driver_id: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per driver (sorted ids): Σ(V_sim - V_obs)² and Σ V_obs² over all its steps, m²/s².
+
+    The pooled RMSPE of any set of drivers is sqrt(Σ err / Σ obs) over them."""
+    _, which = np.unique(np.asarray(driver_id), return_inverse=True)
+    err = ((np.asarray(sim_speed_mps) - obs_speed_mps) ** 2).sum(axis=1)
+    obs = (np.asarray(obs_speed_mps) ** 2).sum(axis=1)
+    return np.bincount(which, err), np.bincount(which, obs)
+
+
+def bootstrap_rmspe(sq_err: np.ndarray, sq_obs: np.ndarray, n_resamples: int = 2000,
+                    seed: int = 0) -> tuple[float, float]:
+    """95 % percentile interval of the mean over runs of the pooled RMSPE, resampling drivers.
+
+    ``sq_err`` (R runs, D drivers) and ``sq_obs`` (D,) are :func:`driver_sums`; each
+    resample draws D drivers with replacement (the same drivers for every run, so seeds of
+    one method stay paired) and takes the mean over runs of sqrt(Σ err / Σ obs).
+    """
+    sq_err = np.atleast_2d(sq_err)
+    rng = np.random.default_rng(seed)
+    pick = rng.integers(0, sq_obs.shape[0], size=(n_resamples, sq_obs.shape[0]))
+    counts = np.stack([np.bincount(p, minlength=sq_obs.shape[0]) for p in pick])  # (B, D)
+    values = np.sqrt((counts @ sq_err.T) / (counts @ sq_obs)[:, None]).mean(axis=1)
+    lo, hi = np.percentile(values, [2.5, 97.5])
+    return float(lo), float(hi)
 
 
 def evaluate(model: DriverModel, episodes: EpisodeSet, history: int = HISTORY_STEPS,

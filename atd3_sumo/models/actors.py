@@ -7,7 +7,7 @@ through :data:`ARCHITECTURES`, so a policy file can rebuild any of them by name.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import nn
@@ -29,6 +29,9 @@ class ActorSpec:
     """Strongest deceleration the actor can command (negative), m/s²."""
     accel_max_mps2: float = 3.5
     """Strongest acceleration the actor can command, m/s²."""
+    ensemble_size: int = 1
+    """Members averaged into one decision (1: a single network). The acceleration is the
+    members' mean; for attention actors β is their mean too (still a distribution)."""
 
     def __post_init__(self):
         if self.architecture not in ARCHITECTURES:
@@ -36,8 +39,8 @@ class ActorSpec:
                              f"known: {sorted(ARCHITECTURES)}")
         if not self.accel_min_mps2 < 0 < self.accel_max_mps2:
             raise ValueError("acceleration bounds must satisfy accel_min < 0 < accel_max")
-        if self.hidden_size < 1 or self.history_steps < 1:
-            raise ValueError("hidden_size and history_steps must be positive")
+        if self.hidden_size < 1 or self.history_steps < 1 or self.ensemble_size < 1:
+            raise ValueError("hidden_size, history_steps and ensemble_size must be positive")
 
 
 def bounded_accel(u: torch.Tensor, accel_min_mps2: float, accel_max_mps2: float) -> torch.Tensor:
@@ -119,6 +122,38 @@ ARCHITECTURES: dict[str, type[nn.Module]] = {
 }
 
 
+class EnsembleActor(nn.Module):
+    """Several actors of one architecture deciding together: the mean of their outputs.
+
+    Averaging independently trained members cancels part of each one's idiosyncratic error
+    (variance) without changing what a decision is: one acceleration, and one β over the T
+    observations.
+    """
+
+    def __init__(self, spec: ActorSpec):
+        super().__init__()
+        single = replace(spec, ensemble_size=1)
+        self.spec = spec
+        self.members = nn.ModuleList(ARCHITECTURES[spec.architecture](single)
+                                     for _ in range(spec.ensemble_size))
+
+    def forward(self, states: torch.Tensor):
+        outs = [m(states) for m in self.members]
+        accel = torch.stack([a for a, _ in outs]).mean(dim=0)
+        beta = None if outs[0][1] is None else torch.stack([b for _, b in outs]).mean(dim=0)
+        return accel, beta
+
+
 def build_actor(spec: ActorSpec) -> nn.Module:
     """A freshly initialised actor of the given spec."""
+    if spec.ensemble_size > 1:
+        return EnsembleActor(spec)
     return ARCHITECTURES[spec.architecture](spec)
+
+
+def ensemble_of(actors: list[nn.Module], spec: ActorSpec) -> EnsembleActor:
+    """One ensemble from trained single actors of ``spec`` (weights copied)."""
+    ensemble = EnsembleActor(replace(spec, ensemble_size=len(actors)))
+    for member, actor in zip(ensemble.members, actors, strict=True):
+        member.load_state_dict(actor.state_dict())
+    return ensemble

@@ -232,3 +232,19 @@ def calibrate_cma(episodes: EpisodeSet, config: CMAConfig = CMAConfig(),
         trace.append(best_f)
     return CalibrationResult(params_from_unit(best_x), best_f, initial, trace,
                              int(es.countevals), time.perf_counter() - start, "cma-es")
+
+
+def calibrate_per_driver(episodes: EpisodeSet, config: CMAConfig = CMAConfig(),
+                         history: int = HISTORY_STEPS) -> tuple[IDMDriver, dict[str, IDMParams]]:
+    """The per-driver oracle: IDM calibrated by CMA-ES on each driver's own episodes.
+
+    No deployable model can be this: it is fitted on the very data it is scored on. It shows
+    how much of a shared model's error is heterogeneity between drivers. Returns a driver
+    model for ``episodes`` in their order (one parameter set per episode row) and the
+    parameters per driver id.
+    """
+    per_driver = {str(d): calibrate_cma(episodes.subset(episodes.driver_id == d), config,
+                                        history).params
+                  for d in np.unique(episodes.driver_id)}
+    rows = np.stack([per_driver[str(d)].as_array() for d in episodes.driver_id])
+    return IDMDriver(IDMParams(*rows.T)), per_driver

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -27,13 +26,15 @@ from tqdm.auto import tqdm
 
 from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
+from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.envs.batched_replay import BatchedReplay
 from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.models.critic import Critic
-from atd3_sumo.observation import HISTORY_STEPS, ObsNormalizer, make_observation
+from atd3_sumo.observation import ObsNormalizer, fit_normalizer, warmup_steps
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.torch_threads import one_torch_thread
+from atd3_sumo.training.checkpoint import save_checkpoint
 from atd3_sumo.training.replay_buffer import ReplayBuffer
 
 
@@ -77,6 +78,13 @@ class TD3Config:
     """Critic updates per cycle."""
     seed: int = 0
     """Seeds numpy and torch: the same seed gives the same policy."""
+    critic_warmup_epochs: int = 0
+    """Epochs at the start in which only the critics learn (the actor is frozen): with a
+    pretrained actor, its first updates then follow a critic that has learnt its values."""
+    anchor_weight: float = 0.0
+    """> 0: the actor loss is anchor_weight · mean((π(s) - π₀(s))²) / (1 m²/s⁴) minus Q
+    scaled to mean |Q| = 1 (the TD3+BC form, Fujimoto & Gu 2021, with the starting actor π₀
+    in place of the data's actions), so TD3 improves on π₀ without forgetting it."""
 
     def __post_init__(self):
         if self.n_critics not in (1, 2):
@@ -85,11 +93,24 @@ class TD3Config:
                      "env_batch", "updates_per_cycle"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1")
+        if self.critic_warmup_epochs < 0 or self.anchor_weight < 0:
+            raise ValueError("critic_warmup_epochs and anchor_weight must be >= 0")
 
     @classmethod
     def ddpg(cls, **overrides) -> TD3Config:
-        """DDPG: one critic, no policy delay, no target smoothing."""
-        return replace(cls(), n_critics=1, policy_delay=1, target_noise_std_mps2=0.0, **overrides)
+        """DDPG with the paper's settings: one critic, no policy delay, no target smoothing."""
+        return replace(cls(**overrides).as_ddpg())
+
+    def as_ddpg(self) -> TD3Config:
+        """This configuration as DDPG: one critic, no policy delay, no target smoothing."""
+        return replace(self, n_critics=1, policy_delay=1, target_noise_std_mps2=0.0)
+
+    @classmethod
+    def from_closed_loop(cls, **overrides) -> TD3Config:
+        """TD3 that starts from a closed-loop-trained actor and keeps what it starts from:
+        critics learn alone first, then the actor follows Q anchored to where it started."""
+        return cls(**{"epochs": 20, "critic_warmup_epochs": 5, "anchor_weight": 1.0,
+                      **overrides})
 
     def to_dict(self) -> dict:
         """JSON-able form."""
@@ -121,11 +142,16 @@ class TrainResult:
 class TD3Agent:
     """Networks, optimisers and the update rule."""
 
-    def __init__(self, config: TD3Config, normalizer: ObsNormalizer):
+    def __init__(self, config: TD3Config, normalizer: ObsNormalizer,
+                 init_actor: nn.Module | None = None):
         self.config = config
         self.normalizer = normalizer
         spec = config.actor
         self.actor = build_actor(spec)
+        if init_actor is not None:
+            self.actor.load_state_dict(init_actor.state_dict())
+        # π₀, the actor TD3 starts from, for the anchor term (frozen)
+        self.anchor = copy.deepcopy(self.actor).requires_grad_(False)
         scale = max(abs(spec.accel_min_mps2), spec.accel_max_mps2)
         self.critics = nn.ModuleList(
             Critic(spec.history_steps, config.critic_hidden_size, scale)
@@ -138,11 +164,7 @@ class TD3Agent:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=config.critic_lr)
         self.n_updates = 0
-        self._mean = torch.tensor(normalizer.mean, dtype=torch.float32)
-        self._std = torch.tensor(normalizer.std, dtype=torch.float32)
-
-    def _norm(self, states: torch.Tensor) -> torch.Tensor:
-        return (states - self._mean) / self._std
+        self.actor_frozen = False
 
     def policy(self, metadata: dict | None = None) -> Policy:
         """The current actor as a deployable policy (a copy: training may go on)."""
@@ -153,7 +175,7 @@ class TD3Agent:
         """One critic update, and every ``policy_delay``-th an actor and target update."""
         c = self.config
         lo, hi = c.actor.accel_min_mps2, c.actor.accel_max_mps2
-        s, s_next = self._norm(batch.states), self._norm(batch.next_states)
+        s, s_next = self.normalizer(batch.states), self.normalizer(batch.next_states)
         with torch.no_grad():
             a_next, _ = self.actor_target(s_next)
             if c.target_noise_std_mps2 > 0:
@@ -169,17 +191,29 @@ class TD3Agent:
         self.n_updates += 1
         out = {"critic_loss": critic_loss.item() / c.n_critics}
         if self.n_updates % c.policy_delay == 0:
-            actor_loss = -self.critics[0](s, self.actor(s)[0]).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
+            if not self.actor_frozen:
+                out["actor_loss"] = self._update_actor(s)
             with torch.no_grad():
                 for net, tgt in ((self.actor, self.actor_target),
                                  (self.critics, self.critics_target)):
                     for p, tp in zip(net.parameters(), tgt.parameters(), strict=True):
                         tp.lerp_(p, c.tau)
-            out["actor_loss"] = actor_loss.item()
         return out
+
+    def _update_actor(self, s: torch.Tensor) -> float:
+        action = self.actor(s)[0]
+        q = self.critics[0](s, action)
+        if self.config.anchor_weight > 0:
+            with torch.no_grad():
+                reference = self.anchor(s)[0]
+            loss = (-q.mean() / q.abs().mean().detach().clamp(min=1e-6)
+                    + self.config.anchor_weight * ((action - reference) ** 2).mean())
+        else:
+            loss = -q.mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+        return loss.item()
 
     def state_dict(self) -> dict:
         """Everything needed to resume training."""
@@ -188,21 +222,15 @@ class TD3Agent:
             "actor_target": self.actor_target.state_dict(),
             "critics_target": self.critics_target.state_dict(),
             "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "n_updates": self.n_updates,
+            "anchor": self.anchor.state_dict(), "n_updates": self.n_updates,
         }
 
     def load_state_dict(self, d: dict) -> None:
         """Restore :meth:`state_dict` output."""
         for name in ("actor", "critics", "actor_target", "critics_target", "actor_opt",
-                     "critic_opt"):
+                     "critic_opt", "anchor"):
             getattr(self, name).load_state_dict(d[name])
         self.n_updates = int(d["n_updates"])
-
-
-def fit_normalizer(episodes: EpisodeSet) -> ObsNormalizer:
-    """Observation normaliser fitted to every observed row of the training episodes."""
-    return ObsNormalizer.fit(make_observation(episodes.speed_mps, episodes.leader_speed_mps,
-                                              episodes.gap_m))
 
 
 def train_td3(
@@ -212,31 +240,42 @@ def train_td3(
     out_dir: str | Path | None = None,
     resume: bool = False,
     progress: bool = True,
+    init_policy: Policy | None = None,
 ) -> TrainResult:
     """Train on ``train``, select the epoch with the best closed-loop RMSPE on ``validation``.
 
+    With ``init_policy`` (e.g. a closed-loop-trained actor of the same spec), TD3 starts
+    from its actor and normaliser instead of a random actor.
     With ``out_dir``, a resumable checkpoint (networks, optimisers, buffer, generators) is
     written there after every epoch, and ``resume=True`` continues from it.
     """
     if len(train) == 0 or len(validation) == 0:
         raise ValueError("training needs non-empty train and validation episode sets")
     with one_torch_thread():
-        return _train(config, train, validation, out_dir, resume, progress)
+        return _train(config, train, validation, out_dir, resume, progress, init_policy)
 
 
-def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
+def _train(config, train, validation, out_dir, resume, progress, init_policy) -> TrainResult:
     t_start = time.perf_counter()
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     # Every model is warmed up on the same observed rows and judged on the same simulated
     # ones, whatever its own history (DDPG reads only the newest observation).
-    T = max(HISTORY_STEPS, config.actor.history_steps)
+    T = warmup_steps(config.actor.history_steps)
     bounds = (config.actor.accel_min_mps2, config.actor.accel_max_mps2)
-    agent = TD3Agent(config, fit_normalizer(train))
+    if init_policy is not None and init_policy.spec != config.actor:
+        raise ValueError(f"the starting policy's actor {init_policy.spec} differs from the "
+                         f"config's {config.actor}")
+    agent = (TD3Agent(config, fit_normalizer(train)) if init_policy is None
+             else TD3Agent(config, init_policy.normalizer, init_policy.actor))
     buffer = ReplayBuffer(config.buffer_size, T)
     train_digest = train.digest()
     history: list[dict] = []
-    best = {"rmspe": np.inf, "actor": copy.deepcopy(agent.actor.state_dict()), "epoch": -1}
+    best = {"rmspe": np.inf, "collisions": np.inf,
+            "actor": copy.deepcopy(agent.actor.state_dict()), "epoch": -1}
+    if init_policy is not None:  # TD3 must beat where it starts to replace it
+        start = evaluate(agent.policy(), validation, T, bounds)
+        best.update(rmspe=start.rmspe, collisions=start.collisions)
     env, state = None, None
     start_epoch = 0
     ckpt_path = Path(out_dir) / "checkpoint.pt" if out_dir else None
@@ -261,12 +300,13 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
                disable=not progress, initial=start_epoch, total=config.epochs)
     for epoch in bar:
         losses: dict[str, list[float]] = {"critic_loss": [], "actor_loss": []}
+        agent.actor_frozen = epoch < config.critic_warmup_epochs
         if env is None:
             env = new_env()
             state = env.reset()
         for _ in range(config.cycles_per_epoch):
             with torch.no_grad():
-                accel = agent.actor(agent._norm(torch.from_numpy(state)))[0].numpy()
+                accel = agent.actor(agent.normalizer(torch.from_numpy(state)))[0].numpy()
             accel = np.clip(accel + rng.normal(0.0, config.exploration_noise_std_mps2,
                                                accel.shape), *bounds)
             alive = ~env.terminated
@@ -291,13 +331,14 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
             "elapsed_s": time.perf_counter() - t_start,
         }
         history.append(record)
-        if metrics.rmspe < best["rmspe"]:
-            best = {"rmspe": metrics.rmspe, "actor": copy.deepcopy(agent.actor.state_dict()),
-                    "epoch": epoch}
+        # fewest validation collisions first, then the lowest RMSPE
+        if (metrics.collisions, metrics.rmspe) < (best["collisions"], best["rmspe"]):
+            best = {"rmspe": metrics.rmspe, "collisions": metrics.collisions,
+                    "actor": copy.deepcopy(agent.actor.state_dict()), "epoch": epoch}
         bar.set_postfix(val_rmspe=f"{100 * metrics.rmspe:.2f}%",
                         best=f"{100 * best['rmspe']:.2f}%")
         if ckpt_path is not None:
-            _save_checkpoint(ckpt_path, {
+            save_checkpoint(ckpt_path, {
                 "config": config.to_dict(), "train_digest": train_digest,
                 "agent": agent.state_dict(), "buffer": buffer.state_dict(),
                 "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
@@ -312,16 +353,13 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
         "validation_digest": validation.digest(),
         "best_epoch": best["epoch"],
         "val_rmspe": best["rmspe"],
+        "val_collisions": best["collisions"],
+        "started_from": None if init_policy is None else init_policy.metadata.get("trainer"),
+        "train_time_s": wall_s,
         "code_version": __version__,
     })
+    policy.envelope = TrainingEnvelope.of(train)
     return TrainResult(policy, history, wall_s)
-
-
-def _save_checkpoint(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
 
 
 def write_history(path: str | Path, history: list[dict]) -> None:

@@ -1,0 +1,323 @@
+"""Closed-loop training: the actor drives whole rollouts, and the loss is what is scored.
+
+The actor drives windows of recorded car following through the same point-mass update the
+evaluation uses (:func:`atd3_sumo.physics.kinematic_step`, differentiably in torch): the
+first T rows of a window are observed (the warm-up), the leader is replayed, and every later
+speed and gap is the actor's own. Backpropagation runs through the whole rollout, so the
+actor is trained against the drift that open-loop fits suffer from, over the horizon it is
+judged on (40 s).
+
+Loss of a batch of rollouts (speeds v, gaps g; observed v°, g°):
+
+    RMSPE²(v) + gap_weight · Σ(g - g°)² / Σ g°² + barrier_weight · mean(relu(barrier_gap_m - g)²)
+
+The first term is the metric itself (pooled RMSPE of speed, squared); the second ties the
+gap to the recorded one; the barrier makes gaps under ``barrier_gap_m`` costly, and a
+collision (g <= 0) very costly, because the metric alone never sees a crash.
+
+Training runs in phases of growing rollout length (short rollouts are cheap and teach the
+basic response; the last phase rolls out the full 40 s). After every ``eval_every_updates``
+updates the actor drives the validation episodes; the actor kept is the one with the
+fewest validation collisions and, among those, the lowest validation RMSPE.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from atd3_sumo import __version__
+from atd3_sumo.data.episode_set import EpisodeSet
+from atd3_sumo.envelope import TrainingEnvelope
+from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.models.actors import ActorSpec, build_actor
+from atd3_sumo.observation import fit_normalizer, make_observation, warmup_steps
+from atd3_sumo.physics import kinematic_step
+from atd3_sumo.policy_file import Policy
+from atd3_sumo.torch_threads import one_torch_thread
+from atd3_sumo.training.checkpoint import save_checkpoint
+
+
+@dataclass(frozen=True)
+class RolloutLoss:
+    """Weights of the closed-loop loss terms (the speed term has weight 1)."""
+
+    gap_weight: float = 0.0
+    """Weight of the normalised squared gap error Σ(g - g°)² / Σg°²."""
+    barrier_gap_m: float = 2.0
+    """Gaps below this are penalised quadratically, m."""
+    barrier_weight: float = 100.0
+    """Weight of the mean squared gap shortfall below ``barrier_gap_m``, 1/m²."""
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """The closed-loop training recipe of the shipped driver."""
+
+    actor: ActorSpec = field(default_factory=ActorSpec)
+    """Network (the ATD3 actor: RNN encoder, concat attention over T observations)."""
+    phases: tuple[tuple[int, int], ...] = ((100, 250), (400, 60))
+    """(simulated steps per rollout, Adam updates) of each phase, in order."""
+    batch_size: int = 200
+    """Rollouts per Adam update."""
+    learning_rate: float = 1e-3
+    """Adam step size."""
+    grad_clip_norm: float = 1.0
+    """Gradient norm clip (backpropagation through hundreds of steps can spike)."""
+    loss: RolloutLoss = field(default_factory=RolloutLoss)
+    """Weights of the gap and barrier terms."""
+    window_stride_steps: int = 10
+    """Training windows start every this many rows of the recordings."""
+    all_rows: bool = True
+    """Cut windows from every recorded row of the training drivers (remainders and short
+    segments too), not only from their 410-row episodes."""
+    eval_every_updates: int = 25
+    """Validation rollouts after every this many updates (and at the end)."""
+    seed: int = 0
+    """Seeds weight initialisation and batch order: the same seed gives the same actor."""
+
+    def __post_init__(self):
+        if not self.phases or any(s < 1 or u < 1 for s, u in self.phases):
+            raise ValueError(f"phases must be (steps >= 1, updates >= 1) pairs, got {self.phases}")
+        for name in ("batch_size", "window_stride_steps", "eval_every_updates"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1")
+
+    @property
+    def updates(self) -> int:
+        """Adam updates over all phases."""
+        return sum(u for _, u in self.phases)
+
+    def to_dict(self) -> dict:
+        """JSON-able form."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ClosedLoopConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error."""
+        d = dict(d)
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown closed-loop config keys: {sorted(unknown)}")
+        actor = ActorSpec(**d.pop("actor", {}))
+        loss = RolloutLoss(**d.pop("loss", {}))
+        phases = tuple((int(s), int(u)) for s, u in d.pop("phases", cls.phases))
+        return cls(actor=actor, loss=loss, phases=phases, **d)
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """A trained actor and its training record."""
+
+    policy: Policy
+    """The kept actor with its normaliser and training envelope."""
+    history: list[dict]
+    """Per validation point: update, phase steps, mean loss terms since the last point,
+    validation RMSPE and collisions, elapsed seconds."""
+    wall_s: float
+    """Training wall time, s."""
+
+
+class Windows(NamedTuple):
+    """Training windows of one length: observed speed, leader speed and gap, (N, rows)."""
+
+    speed_mps: np.ndarray
+    leader_speed_mps: np.ndarray
+    gap_m: np.ndarray
+
+    @classmethod
+    def of(cls, episodes: EpisodeSet) -> Windows:
+        """The windows of an episode set (e.g. :func:`atd3_sumo.data.windows.split_windows`)."""
+        return cls(episodes.speed_mps, episodes.leader_speed_mps, episodes.gap_m)
+
+
+WindowSource = Callable[[int], Windows]
+"""rows -> training windows of that many rows."""
+
+
+def episode_windows(episodes: EpisodeSet, stride: int) -> WindowSource:
+    """Windows cut every ``stride`` rows from inside each episode (no data beyond them)."""
+
+    def windows(rows: int) -> Windows:
+        if episodes.n_steps < rows:
+            raise ValueError(f"episodes of {episodes.n_steps} rows are shorter than a rollout "
+                             f"window of {rows}")
+        starts = np.arange(0, episodes.n_steps - rows + 1, stride)
+        idx = starts[:, None] + np.arange(rows)[None, :]
+        return Windows(*(np.asarray(a)[:, idx].reshape(-1, rows) for a in Windows.of(episodes)))
+
+    return windows
+
+
+def recording_windows(split: str, stride: int, cache_dir=None) -> WindowSource:
+    """Windows from every recorded row of one prepared split's drivers
+    (:func:`atd3_sumo.data.windows.split_windows`), cut once per length."""
+    from atd3_sumo.data.windows import split_windows
+
+    cut: dict[int, Windows] = {}
+
+    def windows(rows: int) -> Windows:
+        if rows not in cut:
+            cut[rows] = Windows.of(split_windows(split, rows, stride, cache_dir))
+        return cut[rows]
+
+    return windows
+
+
+def window_source(config: ClosedLoopConfig, train: EpisodeSet, cache_dir=None) -> WindowSource:
+    """The windows ``config`` asks for: every recorded row of the training drivers
+    (``all_rows``, from the prepared cache's sources) or the training episodes alone."""
+    if config.all_rows:
+        return recording_windows("train", config.window_stride_steps, cache_dir)
+    return episode_windows(train, config.window_stride_steps)
+
+
+def rollout_loss(actor, normalizer, speed_mps: torch.Tensor, leader_speed_mps: torch.Tensor,
+                 gap_m: torch.Tensor, history: int, dt_s: float,
+                 loss: RolloutLoss) -> tuple[torch.Tensor, dict]:
+    """The closed-loop loss of windows (B, history + S) and its terms as floats."""
+    window = make_observation(speed_mps[:, :history], leader_speed_mps[:, :history],
+                              gap_m[:, :history])
+    v, gap = speed_mps[:, history - 1], gap_m[:, history - 1]
+    speeds, gaps = [], []
+    for k in range(history - 1, speed_mps.shape[1] - 1):
+        accel, _ = actor(normalizer(window))
+        v, gap, _ = kinematic_step(v, gap, leader_speed_mps[:, k] - v,
+                                   leader_speed_mps[:, k + 1], accel, dt_s)
+        window = torch.cat([window[:, 1:], make_observation(v, leader_speed_mps[:, k + 1],
+                                                            gap)[:, None]], dim=1)
+        speeds.append(v)
+        gaps.append(gap)
+    v_sim, g_sim = torch.stack(speeds, dim=1), torch.stack(gaps, dim=1)
+    v_obs, g_obs = speed_mps[:, history:], gap_m[:, history:]
+    speed_term = ((v_sim - v_obs) ** 2).sum() / (v_obs**2).sum()
+    gap_term = ((g_sim - g_obs) ** 2).sum() / (g_obs**2).sum()
+    barrier_term = (torch.relu(loss.barrier_gap_m - g_sim) ** 2).mean()
+    total = speed_term + loss.gap_weight * gap_term + loss.barrier_weight * barrier_term
+    return total, {"speed": speed_term.item(), "gap": gap_term.item(),
+                   "barrier": barrier_term.item()}
+
+
+def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: EpisodeSet,
+                      validation: EpisodeSet, progress: bool = True,
+                      out_dir: str | Path | None = None, resume: bool = False,
+                      stop: Callable[[], bool] | None = None) -> ClosedLoopResult:
+    """Train ``config.actor`` on rollouts over ``windows(rows)``; keep the best validation
+    point. ``train`` (the training episodes) fits the normaliser and the envelope.
+
+    With ``out_dir``, a checkpoint is written there at every validation point, and
+    ``resume=True`` continues from it exactly (same result as an uninterrupted run).
+    ``stop()`` is asked after every validation point; True ends training there (the
+    checkpoint is written first), and the result is the best actor so far.
+    """
+    if len(train) == 0 or len(validation) == 0:
+        raise ValueError("training needs non-empty train and validation episode sets")
+    with one_torch_thread():
+        return _train(config, windows, train, validation, progress, out_dir, resume, stop)
+
+
+def _train(config, windows, train, validation, progress, out_dir, resume,
+           stop) -> ClosedLoopResult:
+    start = time.perf_counter()
+    torch.manual_seed(config.seed)
+    generator = torch.Generator().manual_seed(config.seed)
+    T = warmup_steps(config.actor.history_steps)
+    normalizer = fit_normalizer(train)
+    actor = build_actor(config.actor)
+    optimiser = torch.optim.Adam(actor.parameters(), lr=config.learning_rate)
+    policy = Policy(actor, config.actor, normalizer, dt_s=train.dt_s,
+                    envelope=TrainingEnvelope.of(train))
+    history: list[dict] = []
+    best = {"key": (np.inf, np.inf), "state": copy.deepcopy(actor.state_dict()), "update": 0}
+    update = 0
+    train_digest = train.digest()
+    ckpt_path = Path(out_dir) / "checkpoint.pt" if out_dir else None
+    if resume:
+        if ckpt_path is None or not ckpt_path.is_file():
+            raise FileNotFoundError(f"no checkpoint to resume at {ckpt_path}")
+        ckpt = torch.load(ckpt_path, weights_only=False)
+        if ckpt.get("trainer") != "closed_loop" or ckpt["train_digest"] != train_digest \
+                or ckpt["config"] != config.to_dict():
+            raise ValueError(f"{ckpt_path} was written by another trainer, config or "
+                             "training data")
+        actor.load_state_dict(ckpt["actor"])
+        optimiser.load_state_dict(ckpt["optimiser"])
+        generator.set_state(ckpt["generator"])
+        torch.set_rng_state(ckpt["torch_rng"])
+        history, best, update = ckpt["history"], ckpt["best"], ckpt["update"]
+    bar = tqdm(total=config.updates, desc="train", unit="update", disable=not progress,
+               initial=update)
+    done = 0  # updates of earlier phases
+    stopped = False
+    for steps, n_updates in config.phases:
+        if stopped or done + n_updates <= update:
+            done += n_updates
+            continue
+        w = windows(T + steps)
+        data = [torch.from_numpy(np.asarray(a, dtype=np.float32)) for a in w]
+        terms: list[dict] = []
+        for _ in range(update - done, n_updates):
+            pick = torch.randint(len(data[0]), (config.batch_size,), generator=generator)
+            actor.train()
+            loss, parts = rollout_loss(actor, normalizer, *(d[pick] for d in data), T,
+                                       train.dt_s, config.loss)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(actor.parameters(), config.grad_clip_norm)
+            optimiser.step()
+            update += 1
+            terms.append(parts)
+            bar.update()
+            if update % config.eval_every_updates == 0 or update == config.updates:
+                actor.eval()
+                metrics = evaluate(policy, validation, T)
+                record = {"update": update, "rollout_steps": steps, "windows": len(data[0]),
+                          **{f"loss_{k}": float(np.mean([t[k] for t in terms]))
+                             for k in terms[0]},
+                          "val_rmspe": metrics.rmspe, "val_collisions": metrics.collisions,
+                          "elapsed_s": time.perf_counter() - start}
+                history.append(record)
+                terms = []
+                key = (metrics.collisions, metrics.rmspe)
+                if key < best["key"]:
+                    best = {"key": key, "state": copy.deepcopy(actor.state_dict()),
+                            "update": update}
+                bar.set_postfix(val_rmspe=f"{100 * metrics.rmspe:.2f}%",
+                                best=f"{100 * best['key'][1]:.2f}%")
+                if ckpt_path is not None:
+                    save_checkpoint(ckpt_path, {
+                        "trainer": "closed_loop", "config": config.to_dict(),
+                        "train_digest": train_digest, "actor": actor.state_dict(),
+                        "optimiser": optimiser.state_dict(), "generator": generator.get_state(),
+                        "torch_rng": torch.get_rng_state(), "history": history, "best": best,
+                        "update": update})
+                if stop is not None and stop():
+                    stopped = True
+                    break
+        done += n_updates
+    bar.close()
+    actor.load_state_dict(best["state"])
+    actor.eval()
+    wall_s = time.perf_counter() - start
+    policy.metadata = {
+        "trainer": "closed-loop rollouts (differentiable replay)",
+        "config": config.to_dict(),
+        "train_digest": train.digest(),
+        "validation_digest": validation.digest(),
+        "best_update": best["update"],
+        "val_rmspe": best["key"][1],
+        "val_collisions": best["key"][0],
+        "train_time_s": wall_s,
+        "updates_done": update,
+        "code_version": __version__,
+    }
+    return ClosedLoopResult(policy, history, wall_s)
+

@@ -1,0 +1,125 @@
+"""Closed-loop training: the loss is the scored simulation, it learns, it is seeded, it resumes."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from atd3_sumo.data.synthetic import synthetic_episodes
+from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.models.actors import ActorSpec, build_actor
+from atd3_sumo.observation import HISTORY_STEPS, fit_normalizer
+from atd3_sumo.policy_file import Policy
+from atd3_sumo.training.closed_loop import (
+    ClosedLoopConfig,
+    RolloutLoss,
+    Windows,
+    episode_windows,
+    rollout_loss,
+    train_closed_loop,
+)
+
+TINY = ClosedLoopConfig(actor=ActorSpec(hidden_size=8), phases=((20, 4), (60, 2)), batch_size=8,
+                        all_rows=False, eval_every_updates=2)
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    return synthetic_episodes(6, n_steps=110, seed=5)
+
+
+def _tensors(eps):
+    return [torch.as_tensor(np.asarray(a, dtype=np.float32)) for a in Windows.of(eps)]
+
+
+def test_speed_term_is_the_closed_loop_rmspe_squared(episodes):
+    """The differentiable rollout and the numpy replay are the same simulation."""
+    torch.manual_seed(0)
+    spec = ActorSpec(hidden_size=8)
+    policy = Policy(build_actor(spec), spec, fit_normalizer(episodes))
+    _, terms = rollout_loss(policy.actor, policy.normalizer, *_tensors(episodes), HISTORY_STEPS,
+                            episodes.dt_s, RolloutLoss())
+    assert terms["speed"] ** 0.5 == pytest.approx(evaluate(policy, episodes).rmspe, rel=1e-4)
+
+
+class _Constant(torch.nn.Module):
+    """An 'actor' that always commands the same acceleration (no attention)."""
+
+    def __init__(self, accel):
+        super().__init__()
+        self.accel = accel
+
+    def forward(self, states):
+        return torch.full((states.shape[0],), self.accel), None
+
+
+def test_gap_and_barrier_terms_by_hand():
+    # leader and follower at 10 m/s, gap 1.5 m; the 'actor' keeps speed: gap stays 1.5 m
+    rows = HISTORY_STEPS + 4
+    speed = torch.full((1, rows), 10.0)
+    gap_obs = torch.full((1, rows), 1.5)
+    gap_obs[:, HISTORY_STEPS:] = 3.0  # the recorded gap opened to 3 m after the warm-up
+    loss = RolloutLoss(gap_weight=2.0, barrier_gap_m=2.0, barrier_weight=10.0)
+    normalizer = fit_normalizer(synthetic_episodes(2, n_steps=40))
+    total, terms = rollout_loss(_Constant(0.0), normalizer, speed, speed, gap_obs,
+                                HISTORY_STEPS, 0.1, loss)
+    assert terms["speed"] == pytest.approx(0.0)
+    assert terms["gap"] == pytest.approx((1.5 - 3.0) ** 2 / 3.0**2)
+    assert terms["barrier"] == pytest.approx(0.5**2)
+    assert total.item() == pytest.approx(2.0 * 0.25 + 10.0 * 0.25)
+
+
+def test_training_lowers_the_rollout_error_and_keeps_the_best(episodes):
+    result = train_closed_loop(replace(TINY, phases=((30, 12),), eval_every_updates=4,
+                                       learning_rate=3e-3),
+                               episode_windows(episodes, 10), episodes, episodes, progress=False)
+    h = result.history
+    assert h[-1]["loss_speed"] < h[0]["loss_speed"]
+    best = min(h, key=lambda r: (r["val_collisions"], r["val_rmspe"]))
+    assert result.policy.metadata["best_update"] == best["update"]
+    assert evaluate(result.policy, episodes).rmspe == pytest.approx(best["val_rmspe"])
+    assert result.policy.envelope is not None and result.policy.envelope.rows > 0
+
+
+def test_same_seed_same_actor_and_resume_equals_uninterrupted(episodes, tmp_path):
+    windows = episode_windows(episodes, 10)
+    whole = train_closed_loop(TINY, windows, episodes, episodes, progress=False)
+    again = train_closed_loop(TINY, windows, episodes, episodes, progress=False)
+    calls = iter([False, True])  # stop at the second validation point (inside phase 1)
+    cut = train_closed_loop(TINY, windows, episodes, episodes, progress=False,
+                            out_dir=tmp_path, stop=lambda: next(calls))
+    assert cut.policy.metadata["updates_done"] == 4
+    resumed = train_closed_loop(TINY, windows, episodes, episodes, progress=False,
+                                out_dir=tmp_path, resume=True)
+    assert [r["update"] for r in resumed.history] == [r["update"] for r in whole.history]
+    for other in (again, resumed):
+        for a, b in zip(whole.policy.actor.parameters(), other.policy.actor.parameters(),
+                        strict=True):
+            assert torch.equal(a, b)
+
+
+def test_resume_refuses_another_config(episodes, tmp_path):
+    windows = episode_windows(episodes, 10)
+    train_closed_loop(TINY, windows, episodes, episodes, progress=False, out_dir=tmp_path,
+                      stop=lambda: True)
+    with pytest.raises(ValueError, match="another trainer, config"):
+        train_closed_loop(replace(TINY, seed=1), windows, episodes, episodes, progress=False,
+                          out_dir=tmp_path, resume=True)
+
+
+def test_episode_windows_cut_inside_each_episode(episodes):
+    w = episode_windows(episodes, 25)(60)
+    starts = np.arange(0, 110 - 60 + 1, 25)
+    assert w.speed_mps.shape == (len(episodes) * len(starts), 60)
+    np.testing.assert_array_equal(w.gap_m[1], episodes.gap_m[0, 25:85])
+    with pytest.raises(ValueError, match="shorter than a rollout window"):
+        episode_windows(episodes, 10)(200)
+
+
+def test_config_refuses_empty_phases_and_round_trips():
+    with pytest.raises(ValueError, match="phases"):
+        ClosedLoopConfig(phases=())
+    assert ClosedLoopConfig.from_dict(TINY.to_dict()) == TINY
+    with pytest.raises(ValueError, match="unknown"):
+        ClosedLoopConfig.from_dict({"epochs": 3})
