@@ -27,14 +27,15 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
     assert list(table.method) == list(METHODS)
     assert np.all(np.isfinite(table.rmspe_pct_mean)) and np.all(table.rmspe_pct_mean >= 0)
     assert np.all((table.collision_rate_permille >= 0) & (table.collision_rate_permille <= 1000))
-    assert table.set_index("method").paper_rmspe_pct["ATD3"] == PAPER_RMSPE_PCT["ATD3"]
+    assert table.set_index("method").paper_rmspe_pct["ATD3-scratch"] == 7.55
+    assert np.isnan(table.set_index("method").paper_rmspe_pct["ATD3"])
     assert table.set_index("method").follownet_spacing_mse_m2["RNN"] == 23.86
     md = (out / "table1.md").read_text()
-    assert "| ATD3 |" in md and "7.55" in md
+    assert "| ATD3-scratch |" in md and "7.55" in md and "×IDM-CMA" in md
     assert "| ATD3 |" in capsys.readouterr().out
     for name in ("fig4_speed.png", "fig5_6_attention.png", "runs.csv"):
         assert (out / name).stat().st_size > 0
-    assert len(list((out / "models").glob("*.pt"))) == len(METHODS) - 2  # IDMs are JSON
+    assert len(list((out / "models").glob("*.pt"))) == len(METHODS) - 3  # IDMs are JSON
     # a second identical run reuses every (method, seed) and gives the same table
     written = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
     assert main(["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
@@ -46,17 +47,21 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
         assert again.rmspe_pct_mean[m] == table.set_index("method").rmspe_pct_mean[m]
 
 
-def test_missing_cache_is_a_clear_error(tmp_path, capsys):
-    assert main(["benchmark", "--quick", "--data-dir", str(tmp_path), "--out",
+def test_missing_cache_without_sources_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    # the cache is prepared on first use; with no NGSIM sources that fails, and says why
+    monkeypatch.setenv("ATD3_NGSIM_DIR", str(tmp_path / "no-ngsim-here"))
+    assert main(["benchmark", "--quick", "--data-dir", str(tmp_path / "cache"), "--out",
                  str(tmp_path / "o")]) == 1
-    assert "data prepare" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no-ngsim-here" in err and "does not exist" in err
 
 
 def test_summary_gives_mean_and_std_over_seeds():
     runs = pd.DataFrame({"method": ["ANN", "ANN", "IDM"], "seed": [0, 1, 0],
                          "rmspe_pct": [9.0, 11.0, 12.0], "spacing_rmse_m": [2.0, 4.0, 3.0],
                          "spacing_mse_m2": [4.0, 16.0, 9.0],
-                         "collision_rate_permille": [0.0, 10.0, 0.0],
+                         "rmspe_pct_I-80": [10.0, 12.0, 11.0],
+                         "collision_rate_permille": [0.0, 10.0, 0.0], "collisions": [0, 1, 0],
                          "train_time_s": [1.0, 3.0, 5.0]})
     t = summarise(runs).set_index("method")
     assert t.rmspe_pct_mean["ANN"] == 10.0
@@ -64,6 +69,8 @@ def test_summary_gives_mean_and_std_over_seeds():
     assert np.isnan(t.rmspe_pct_std["IDM"])
     assert (t.seeds["ANN"], t.collision_rate_permille["ANN"]) == (2, 5.0)
     assert t.follownet_model["ANN"] == "NN" and t.follownet_collision_rate_permille["ANN"] == 3.46
+    assert t["rmspe_pct_I-80"]["ANN"] == 11.0 and t.collisions_max["ANN"] == 1
+    assert np.isnan(t["x_idm_cma_I-80"]["ANN"])  # no IDM-CMA row to compare with
 
 
 def test_showcase_episode_is_the_hardest_braking_leader():

@@ -6,14 +6,17 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
-from atd3_sumo.data.paths import default_source_dir
+from atd3_sumo.data.paths import REPO_ROOT, default_source_dir
 from atd3_sumo.data.prepare import prepare
 from atd3_sumo.policy_file import load_policy
 
 NGSIM = default_source_dir()
 pytestmark = pytest.mark.skipif(not NGSIM.is_dir(), reason=f"no NGSIM data at {NGSIM}")
-TINY = {"epochs": 2, "cycles_per_epoch": 5, "updates_per_cycle": 2, "env_batch": 8,
-        "batch_size": 32, "critic_hidden_size": 16, "actor": {"hidden_size": 16}}
+TINY_TD3 = {"epochs": 2, "cycles_per_epoch": 5, "updates_per_cycle": 2, "env_batch": 8,
+            "batch_size": 32, "critic_hidden_size": 16, "critic_warmup_epochs": 1,
+            "actor": {"hidden_size": 16}}
+TINY_CL = {"phases": [[20, 3], [60, 1]], "batch_size": 8, "eval_every_updates": 2,
+           "actor": {"hidden_size": 16}}
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +25,8 @@ def trained(tmp_path_factory):
     files = sorted((NGSIM / "i80_reconstructed").glob("i80_*.csv"))[:14]
     files += sorted((NGSIM / "us101_atd3_reference").glob("train*.csv"))[:8]
     prepare(files, root / "cache")
-    (root / "tiny.json").write_text(json.dumps(TINY))
+    (root / "tiny.json").write_text(json.dumps(TINY_CL))
+    # the default trainer: closed loop, on windows from every recorded row of the drivers
     assert main(["train", "--cache", str(root / "cache"), "--config", str(root / "tiny.json"),
                  "--seed", "3", "--out", str(root / "run")]) == 0
     return root
@@ -33,8 +37,29 @@ def test_train_writes_policy_history_metrics_and_card(trained):
     policy = load_policy(run / "policy.pt")
     assert policy.metadata["config"]["seed"] == 3
     assert set(policy.metadata["test_metrics"]["per_site"]) == {"I-80", "US-101"}
-    assert len((run / "history.jsonl").read_text().splitlines()) == TINY["epochs"]
-    assert "Closed-loop test metrics" in (run / "model_card.md").read_text()
+    history = [json.loads(line) for line in (run / "history.jsonl").read_text().splitlines()]
+    assert [h["update"] for h in history] == [2, 4]
+    # windows from every recorded row outnumber the 410-row episodes' own windows
+    assert history[0]["windows"] > 0
+    card = (run / "model_card.md").read_text()
+    assert "Closed-loop test metrics" in card and "Training envelope" in card
+    assert policy.envelope is not None
+
+
+@pytest.mark.slow
+def test_td3_from_the_closed_loop_actor(trained, tmp_path):
+    (tmp_path / "cfg.json").write_text(json.dumps({"closed_loop": TINY_CL, "td3": TINY_TD3}))
+    assert main(["train", "--trainer", "closed-loop+td3", "--cache", str(trained / "cache"),
+                 "--config", str(tmp_path / "cfg.json"), "--out", str(tmp_path / "run")]) == 0
+    policy = load_policy(tmp_path / "run" / "policy.pt")
+    assert policy.metadata["trainer"] == "td3"
+    assert policy.metadata["started_from"] == "closed-loop rollouts (differentiable replay)"
+    assert [s["trainer"] for s in policy.metadata["stages"]] == ["closed-loop", "td3"]
+    assert (tmp_path / "run" / "closed_loop" / "history.jsonl").is_file()
+    td3 = [json.loads(x) for x in (tmp_path / "run" / "td3" / "history.jsonl").read_text()
+           .splitlines()]
+    assert td3[0]["actor_loss"] is None  # epoch 0: critics warm up, the actor is frozen
+    assert td3[1]["actor_loss"] is not None
 
 
 def test_evaluate_json_schema(trained, capsys):
@@ -51,8 +76,9 @@ def test_evaluate_json_schema(trained, capsys):
 def test_evaluate_on_a_users_directory(trained, tmp_path):
     out = tmp_path / "own.json"
     own = sorted((NGSIM / "us101_atd3_reference").glob("train*.csv"))[-2:]
-    assert main(["evaluate", str(trained / "run" / "policy.pt"), "--data", *map(str, own),
-                 "--json", str(out)]) == 0
+    # --data repeats, and a policy after it is not taken for data
+    assert main(["evaluate", "--data", str(own[0]), "--data", str(own[1]),
+                 str(trained / "run" / "policy.pt"), "--json", str(out)]) == 0
     assert json.loads(out.read_text())["episodes"] >= 2
 
 
@@ -65,6 +91,29 @@ def test_attention_outputs(trained, tmp_path):
     findings = json.loads((tmp_path / "findings.json").read_text())
     assert 0 < findings["share_last8"] < 1
     assert (tmp_path / "attention_by_position.png").stat().st_size > 0
+
+
+def test_evaluate_prepares_the_cache_on_first_use_and_scores_short_events(tmp_path, capsys,
+                                                                          monkeypatch):
+    src = tmp_path / "src"
+    src.mkdir()
+    for f in sorted((NGSIM / "us101_atd3_reference").glob("train*.csv"))[:6]:
+        (src / f.name).write_bytes(f.read_bytes())
+    monkeypatch.setenv("ATD3_NGSIM_DIR", str(src))
+    out = tmp_path / "short.json"
+    args = ["evaluate", str(REPO_ROOT / "policies" / "atd3_ngsim.pt"), "--cache",
+            str(tmp_path / "cache"), "--split", "train", "--json", str(out)]
+    assert main([*args, "--episode-steps", "140"]) == 0
+    assert "preparing them first" in capsys.readouterr().out
+    short = json.loads(out.read_text())
+    assert (short["warmup_steps"], short["simulated_steps"]) == (10, 140)
+    assert main(args) == 0  # the cache now exists: no second preparation
+    assert "preparing" not in capsys.readouterr().out
+    full = json.loads(out.read_text())
+    # every 410-row episode holds two 150-row events
+    assert short["episodes"] == 2 * full["episodes"]
+    lo, hi = full["rmspe_ci95"]
+    assert lo <= full["rmspe"] <= hi
 
 
 def test_missing_policy_is_a_clear_error(tmp_path, capsys):

@@ -6,8 +6,8 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
+from atd3_sumo.cli.learn_cmd import load_prepared
 from atd3_sumo.data.paths import default_cache_dir
-from atd3_sumo.data.prepare import load_split
 from atd3_sumo.evaluation.benchmark import METHODS, BenchmarkConfig, run_benchmark
 
 
@@ -16,11 +16,12 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "benchmark",
         help="train and score every method on one split; write table1.csv/.md and figures",
-        description="Train IDM (GA and CMA-ES), ANN, ANNRT, RNN, Attn (open loop), Attn-CL "
-        "(closed-loop rollouts), DDPG, DDPGRT and ATD3 on the prepared training drivers, "
-        "select on the validation drivers, score closed loop "
-        "on the test drivers. Results of finished (method, seed) runs under --out are reused "
-        "when their configuration and data are unchanged.",
+        description="Train IDM (GA and CMA-ES), the per-driver oracle IDM, ANN, ANNRT, RNN, "
+        "Attn (open loop), Attn-CL (closed-loop rollouts), DDPG, DDPGRT, ATD3-scratch (the "
+        "paper's ATD3) and ATD3 (TD3 from Attn-CL) on the prepared training drivers, select on "
+        "the validation drivers, score closed loop on the test drivers with bootstrap "
+        "intervals over drivers. Results of finished (method, seed) runs under --out are "
+        "reused when their configuration, data and code version are unchanged.",
     )
     p.add_argument("--models", nargs="+", choices=METHODS, default=list(METHODS),
                    metavar="NAME", help=f"methods to run (default all: {' '.join(METHODS)})")
@@ -40,9 +41,10 @@ def _benchmark(args: argparse.Namespace) -> int:
     config = BenchmarkConfig.quick() if args.quick else BenchmarkConfig()
     config = replace(config, methods=tuple(m for m in METHODS if m in args.models),
                      seeds=args.seeds or config.seeds, first_seed=args.first_seed)
-    train, validation, test = (load_split(s, args.data_dir)
+    train, validation, test = (load_prepared(s, args.data_dir)
                                for s in ("train", "validation", "test"))
-    run_benchmark(config, train, validation, test, args.out, progress=not args.no_progress)
+    run_benchmark(config, train, validation, test, args.out, progress=not args.no_progress,
+                  cache_dir=args.data_dir)
     print((args.out / "table1.md").read_text(), end="")
     print(f"written: {args.out}/table1.csv, table1.md, runs.csv, fig*.png, runs/, models/")
     return 0

@@ -7,14 +7,26 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+TRAINERS = ("closed-loop", "closed-loop+td3", "td3")
+"""closed-loop: the shipped recipe (the ATD3 actor trained on full-horizon closed-loop
+rollouts); closed-loop+td3: then TD3 from that actor (critics warmed up, actor anchored);
+td3: the paper's ATD3, TD3 from a random actor."""
+
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="train an ATD3 driver on the prepared training split")
-    p.add_argument("--config", type=Path, help="JSON file of TD3Config fields to override")
+    p = sub.add_parser("train", help="train a car-following driver on the training split")
+    p.add_argument("--trainer", choices=TRAINERS, default="closed-loop",
+                   help="closed-loop (default, the shipped recipe), closed-loop+td3, or td3 "
+                        "(the paper's ATD3 from scratch)")
+    p.add_argument("--config", type=Path,
+                   help="JSON file of config fields to override (ClosedLoopConfig for "
+                        "closed-loop, TD3Config for td3; for closed-loop+td3 "
+                        '{"closed_loop": {...}, "td3": {...}})')
     p.add_argument("--seed", type=int, help="random seed (overrides the config)")
-    p.add_argument("--epochs", type=int, help="training epochs (overrides the config)")
-    p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    p.add_argument("--epochs", type=int, help="TD3 epochs (overrides the config)")
+    p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache; "
+                                              "prepared on first use)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT's checkpoint")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.set_defaults(func=_train)
 
@@ -32,50 +44,109 @@ def register(sub) -> None:
 
 
 def _add_data_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", type=Path, nargs="+", metavar="DIR",
-                   help="NGSIM files or directories (any layout of ../shared/ngsim) instead "
-                        "of the prepared split")
+    p.add_argument("--data", type=Path, action="append", metavar="PATH",
+                   help="an NGSIM file or directory (any layout of ../shared/ngsim) instead "
+                        "of the prepared split; repeat for several")
     p.add_argument("--split", default="test", choices=("train", "validation", "test"),
                    help="prepared split to use without --data (default test)")
-    p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache)")
+    p.add_argument("--episode-steps", type=int, default=400, metavar="N",
+                   help="simulated steps per episode after the 10 observed warm-up rows "
+                        "(default 400 = the paper's 40 s); shorter events are windows of "
+                        "10 + N rows")
+    p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache; "
+                                              "prepared on first use)")
+
+
+def load_prepared(name: str, cache: Path | None):
+    """A prepared split, preparing the cache from the default NGSIM sources on first use."""
+    from atd3_sumo.data.paths import default_cache_dir
+    from atd3_sumo.data.prepare import MANIFEST_FILE, format_summary, load_split, prepare
+
+    cache_dir = Path(cache or default_cache_dir())
+    if not (cache_dir / f"{name}.npz").is_file() and not (cache_dir / MANIFEST_FILE).is_file():
+        print(f"no prepared episodes in {cache_dir}: preparing them first "
+              "(atd3-sumo data prepare)", flush=True)
+        print(format_summary(prepare(out=cache_dir, progress=True)), flush=True)
+    return load_split(name, cache_dir)
 
 
 def _episodes(args):
-    from atd3_sumo.data.prepare import load_episodes, load_split
+    from atd3_sumo.data.config import EpisodeConfig, PrepareConfig
+    from atd3_sumo.data.episodes import rewindow
+    from atd3_sumo.data.prepare import load_episodes
 
+    if args.episode_steps < 1:
+        raise ValueError(f"--episode-steps must be at least 1, not {args.episode_steps}")
     if args.data:
-        return load_episodes(args.data)
-    return load_split(args.split, args.cache)
+        return load_episodes(args.data, PrepareConfig(
+            episodes=EpisodeConfig(sim_steps=args.episode_steps)))
+    episodes = load_prepared(args.split, args.cache)
+    return rewindow(episodes, EpisodeConfig(sim_steps=args.episode_steps))
 
 
 def _train(args) -> int:
-    from atd3_sumo.data.prepare import load_split
     from atd3_sumo.evaluation.report import evaluate_by_site, format_metrics, model_card
+    from atd3_sumo.training.closed_loop import (
+        ClosedLoopConfig,
+        train_closed_loop,
+        window_source,
+    )
     from atd3_sumo.training.td3 import TD3Config, train_td3, write_history
 
-    config = TD3Config()
-    if args.config:
-        config = TD3Config.from_dict({**config.to_dict(), **json.loads(args.config.read_text())})
-    if args.seed is not None:
-        config = replace(config, seed=args.seed)
-    if args.epochs is not None:
-        config = replace(config, epochs=args.epochs)
-    train = load_split("train", args.cache)
-    validation = load_split("validation", args.cache)
-    test = load_split("test", args.cache)
-    print(f"training ATD3 (seed {config.seed}, {config.epochs} epochs) on {len(train)} episodes, "
-          f"validating on {len(validation)}")
+    overrides = json.loads(args.config.read_text()) if args.config else {}
+    train, validation, test = (load_prepared(s, args.cache)
+                               for s in ("train", "validation", "test"))
     args.out.mkdir(parents=True, exist_ok=True)
-    result = train_td3(config, train, validation, out_dir=args.out, resume=args.resume)
-    metrics = evaluate_by_site(result.policy, test)
-    result.policy.metadata.update({"train_wall_s": result.wall_s, "test_metrics": metrics})
-    result.policy.save(args.out / "policy.pt")
-    write_history(args.out / "history.jsonl", result.history)
+    policy, stages = None, []
+    if args.trainer.startswith("closed-loop"):
+        cl = overrides.get("closed_loop", {}) if args.trainer == "closed-loop+td3" else overrides
+        config = ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(), **cl})
+        if args.seed is not None:
+            config = replace(config, seed=args.seed)
+        print(f"training the attention actor closed loop (seed {config.seed}, "
+              f"{config.updates} updates in phases {list(config.phases)} of (rollout steps, "
+              f"updates)) on {len(train)} training episodes"
+              f"{' and every other recorded row of their drivers' if config.all_rows else ''}"
+              f", validating on {len(validation)}", flush=True)
+        cl_dir = args.out / "closed_loop" if args.trainer == "closed-loop+td3" else args.out
+        result = train_closed_loop(config, window_source(config, train, args.cache), train,
+                                   validation, out_dir=cl_dir, resume=args.resume
+                                   and (cl_dir / "checkpoint.pt").is_file())
+        policy = result.policy
+        stages.append(("closed-loop", result.wall_s))
+        write_history(cl_dir / "history.jsonl", result.history)
+    if args.trainer.endswith("td3"):
+        td = overrides.get("td3", {}) if args.trainer == "closed-loop+td3" else overrides
+        base = (TD3Config.from_closed_loop(actor=policy.spec) if policy is not None
+                else TD3Config())
+        config = TD3Config.from_dict({**base.to_dict(), **td})
+        if args.seed is not None:
+            config = replace(config, seed=args.seed)
+        if args.epochs is not None:
+            config = replace(config, epochs=args.epochs)
+        start = "from the closed-loop actor" if policy is not None else "from a random actor"
+        print(f"training with TD3 {start} (seed {config.seed}, {config.epochs} epochs) on "
+              f"{len(train)} episodes, validating on {len(validation)}", flush=True)
+        td3_dir = args.out / "td3" if policy is not None else args.out
+        result = train_td3(config, train, validation, out_dir=td3_dir, resume=args.resume
+                           and (td3_dir / "checkpoint.pt").is_file(), init_policy=policy)
+        policy = result.policy
+        stages.append(("td3", result.wall_s))
+        write_history(td3_dir / "history.jsonl", result.history)
+    metrics = evaluate_by_site(policy, test)
+    wall_s = sum(w for _, w in stages)
+    policy.metadata.update({"train_wall_s": wall_s, "test_metrics": metrics,
+                            "stages": [{"trainer": t, "wall_s": w} for t, w in stages]})
+    policy.save(args.out / "policy.pt")
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    (args.out / "model_card.md").write_text(model_card(result.policy, metrics))
-    print(f"trained in {result.wall_s:.0f} s; best validation RMSPE "
-          f"{100 * result.policy.metadata['val_rmspe']:.2f} % (epoch "
-          f"{result.policy.metadata['best_epoch']})")
+    (args.out / "model_card.md").write_text(model_card(policy, metrics))
+    md = policy.metadata
+    kept = (f"update {md['best_update']}" if "best_update" in md
+            else f"epoch {md.get('best_epoch')}" + (" (the starting actor: TD3 did not improve "
+                                                    "on it)" if md.get("best_epoch") == -1
+                                                    else ""))
+    print(f"trained in {wall_s:.0f} s; best validation RMSPE {100 * md['val_rmspe']:.2f} % "
+          f"({kept})")
     print(format_metrics(metrics, "test split"))
     print(f"wrote {args.out / 'policy.pt'}, history.jsonl, metrics.json, model_card.md")
     return 0
@@ -100,12 +171,12 @@ def _evaluate(args) -> int:
 def _attention(args) -> int:
     from atd3_sumo.envs.rollout import rollout
     from atd3_sumo.evaluation.attention import attention_findings, attention_table, plot_attention
-    from atd3_sumo.observation import HISTORY_STEPS
+    from atd3_sumo.observation import warmup_steps
     from atd3_sumo.policy_file import load_policy
 
     policy = load_policy(args.policy)
     episodes = _episodes(args)
-    result = rollout(policy, episodes, max(HISTORY_STEPS, policy.history_steps),
+    result = rollout(policy, episodes, warmup_steps(policy.history_steps),
                      policy.accel_bounds_mps2)
     table = attention_table(result, episodes)
     findings = attention_findings(table)

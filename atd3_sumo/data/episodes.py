@@ -90,3 +90,30 @@ def split_by_driver(episodes: EpisodeSet, cfg: SplitConfig) -> dict[str, Episode
             side.update(dict.fromkeys(drivers[bounds[j] : bounds[j + 1]], name))
     assignment = np.array([side[d] for d in episodes.driver_id], dtype=str)
     return {name: episodes.subset(assignment == name) for name in SPLITS}
+
+
+def rewindow(episodes: EpisodeSet, cfg: EpisodeConfig) -> EpisodeSet:
+    """Episodes of ``cfg.rows`` rows cut from longer prepared ones (non-overlapping, from
+    each episode's first row, the remainder dropped), e.g. short car-following events.
+
+    Ids become '<episode_id>/<k>'. The same length gives the episodes back unchanged.
+    """
+    length = cfg.rows
+    if length == episodes.n_steps:
+        return episodes
+    if length > episodes.n_steps:
+        raise ValueError(f"episodes of {length} rows cannot be cut from prepared ones of "
+                         f"{episodes.n_steps} rows")
+    k = episodes.n_steps // length
+    pick = np.repeat(np.arange(len(episodes)), k)
+    sub = episodes.subset(pick)
+    offset = np.tile(np.arange(k) * length, len(episodes))
+    idx = offset[:, None] + np.arange(length)[None, :]
+    rows = np.arange(len(pick))[:, None]
+    return EpisodeSet(
+        **{name: getattr(sub, name)[rows, idx] for name in STEP_ARRAYS},
+        episode_id=np.array([f"{e}/{j}" for e, j in zip(sub.episode_id, offset // length,
+                                                        strict=True)], dtype=str),
+        driver_id=sub.driver_id, site=sub.site, source=sub.source,
+        t0_s=sub.t0_s + offset * episodes.dt_s, dt_s=episodes.dt_s,
+    )

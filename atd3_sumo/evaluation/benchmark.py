@@ -76,8 +76,9 @@ METHODS = ("IDM", "IDM-CMA", "IDM-oracle", "ANN", "ANNRT", "RNN", "Attn", "Attn-
 """Table rows, in the paper's order; IDM-CMA, IDM-oracle, Attn-CL and ATD3 from Attn-CL are
 ours, beside the paper's methods (its ATD3 is ATD3-scratch here)."""
 PAPER_RMSPE_PCT = {"IDM": 13.28, "ANN": 9.04, "ANNRT": 8.56, "RNN": 8.50, "Attn": 8.09,
-                   "DDPG": 8.10, "DDPGRT": 7.82, "ATD3": 7.55}
-"""Table 1 of Fu, Gao & Wu (NGSIM), RMSPE of speed, %."""
+                   "DDPG": 8.10, "DDPGRT": 7.82, "ATD3-scratch": 7.55}
+"""Table 1 of Fu, Gao & Wu (NGSIM), RMSPE of speed, %; their ATD3 (TD3 from a random
+actor) is our ATD3-scratch."""
 FOLLOWNET = {"IDM": ("IDM", 54.97, None), "ANN": ("NN", 29.00, 3.46),
              "RNN": ("LSTM", 23.86, 17.30), "DDPG": ("DDPG", 46.93, None)}
 """FollowNet (Chen et al. 2023) on NGSIM, by our closest method: (their model, spacing MSE
@@ -160,8 +161,8 @@ def method_config(config: BenchmarkConfig, method: str, seed: int):
         return replace(config.oracle_cma, seed=seed)
     if method == "Attn-CL":
         return replace(config.closed_loop, seed=seed)
-    if method == "ATD3":
-        return replace(config.td3_from_closed_loop, seed=seed)
+    if method == "ATD3":  # the actor it starts from is Attn-CL's
+        return replace(config.td3_from_closed_loop, seed=seed, actor=config.closed_loop.actor)
     if method in SUPERVISED_ACTORS:
         arch, history = SUPERVISED_ACTORS[method]
         actor = replace(config.supervised.actor, architecture=arch, history_steps=history)
@@ -410,8 +411,8 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
                                                  progress)
                 rows.append(row)
                 sums.setdefault(method, []).append(run_sums)
-                if seed == config.first_seed:
-                    first_seed_drivers[method] = driver
+                if seed == config.first_seed and method != "IDM-oracle":
+                    first_seed_drivers[method] = driver  # (the oracle is bound to test rows)
                 if progress:
                     print(f"{method} seed {seed}: test RMSPE {row['rmspe_pct']:.2f} %, "
                           f"collisions {row['collisions']}/{row['test_episodes']}, "

@@ -7,18 +7,20 @@ import numpy as np
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.evaluation.closed_loop import score
-from atd3_sumo.observation import HISTORY_STEPS
+from atd3_sumo.observation import warmup_steps
 from atd3_sumo.policy_file import Policy
 
 
 def evaluate_by_site(policy: Policy, episodes: EpisodeSet) -> dict:
-    """``{"rmspe", "spacing_rmse_m", "collisions", "drivers", "per_driver", ..., "per_site"}``.
+    """``{"rmspe", "rmspe_ci95", "spacing_rmse_m", "collisions", "drivers", "per_driver", ...,
+    "per_site", "episode_rows"}``.
 
-    Every model is warmed up on the same T = 10 observed rows and judged on the rest.
+    Every model is warmed up on the same observed rows (:func:`warmup_steps`) and judged on
+    the rest.
     """
     if len(episodes) == 0:
         raise ValueError("no episodes to evaluate")
-    history = max(HISTORY_STEPS, policy.history_steps)
+    history = warmup_steps(policy.history_steps)
     result = rollout(policy, episodes, history, policy.accel_bounds_mps2)
     pooled = score(result, episodes, history).to_json()
     pooled["per_site"] = {}
@@ -26,6 +28,7 @@ def evaluate_by_site(policy: Policy, episodes: EpisodeSet) -> dict:
         here = episodes.site == site
         m = score(result.subset(here), episodes.subset(here), history)
         pooled["per_site"][str(site)] = {k: v for k, v in m.to_json().items() if k != "per_driver"}
+    pooled["warmup_steps"], pooled["simulated_steps"] = history, episodes.n_steps - history
     return pooled
 
 
@@ -33,12 +36,21 @@ def format_metrics(metrics: dict, what: str) -> str:
     """A small text table: one line per site, then the pooled line."""
     lines = [f"closed-loop metrics on {what}:",
              f"  {'site':10s} {'drivers':>7s} {'episodes':>8s} {'RMSPE %':>8s} "
-             f"{'spacing RMSE m':>14s} {'collisions':>10s}"]
+             f"{'95 % CI (drivers)':>18s} {'spacing RMSE m':>14s} {'collisions':>10s}"]
     rows = [*metrics.get("per_site", {}).items(), ("all", metrics)]
     for site, m in rows:
+        lo, hi = (100 * x for x in m["rmspe_ci95"])
         lines.append(f"  {site:10s} {m['drivers']:7d} {m['episodes']:8d} {100 * m['rmspe']:8.2f} "
-                     f"{m['spacing_rmse_m']:14.2f} {m['collisions']:10d}")
+                     f"{f'[{lo:.2f}, {hi:.2f}]':>18s} {m['spacing_rmse_m']:14.2f} "
+                     f"{m['collisions']:10d}")
     return "\n".join(lines)
+
+
+TRAINER_NAMES = {
+    "closed-loop rollouts (differentiable replay)": "ATD3 actor, closed-loop trained",
+    "td3": "ATD3 (TD3)",
+    "ddpg": "DDPG",
+}
 
 
 def model_card(policy: Policy, metrics: dict) -> str:
@@ -47,25 +59,52 @@ def model_card(policy: Policy, metrics: dict) -> str:
     cfg = md.get("config", {})
     spec = policy.spec
     trainer = md.get("trainer", "policy")
-    name = "ATD3" if trainer == "td3" and spec.architecture == "attention" else trainer
+    name = TRAINER_NAMES.get(trainer, trainer)
+    if md.get("started_from"):
+        name += f", started from the {TRAINER_NAMES.get(md['started_from'], md['started_from'])}"
+    stages = md.get("stages") or [{"trainer": trainer, "wall_s": md.get("train_wall_s")}]
+    if "best_update" in md:
+        kept = f"update {md['best_update']} of {md.get('updates_done', '?')}"
+        rows = ("every recorded row of the training drivers" if cfg.get("all_rows")
+                else "the training episodes")
+        recipe = (f"phases (rollout steps, updates) {cfg.get('phases')}, batch "
+                  f"{cfg.get('batch_size')}, lr {cfg.get('learning_rate')}, loss "
+                  f"{cfg.get('loss')}, windows every {cfg.get('window_stride_steps')} rows of "
+                  f"{rows}")
+    else:
+        kept = (f"epoch {md.get('best_epoch')}" if md.get("best_epoch", -1) >= 0
+                else "the starting actor (no TD3 epoch beat it on validation)")
+        recipe = (f"{cfg.get('epochs')} epochs, actor lr {cfg.get('actor_lr')}, critic lr "
+                  f"{cfg.get('critic_lr')}, γ {cfg.get('gamma')}, τ {cfg.get('tau')}, critic "
+                  f"warm-up {cfg.get('critic_warmup_epochs', 0)} epochs, anchor weight "
+                  f"{cfg.get('anchor_weight', 0.0)}")
     lines = [
-        f"# {name} car-following policy",
+        f"# {name}: car-following policy",
         "",
-        f"- architecture: {spec.architecture} actor, hidden {spec.hidden_size}, reads the last "
-        f"{spec.history_steps} observations (V_F m/s, ΔV = V_L - V_F m/s, bumper-to-bumper gap "
-        f"m), {policy.dt_s} s steps",
+        f"- architecture: {spec.architecture} actor, hidden {spec.hidden_size}"
+        + (f", an ensemble of {spec.ensemble_size} members (mean acceleration and mean β)"
+           if spec.ensemble_size > 1 else "")
+        + f", reads the last {spec.history_steps} observations (V_F m/s, ΔV = V_L - V_F m/s, "
+        f"bumper-to-bumper gap m), {policy.dt_s} s steps",
         f"- acceleration bounds: [{spec.accel_min_mps2}, {spec.accel_max_mps2}] m/s²",
         f"- input normalisation: mean {[round(x, 3) for x in policy.normalizer.mean]}, "
         f"std {[round(x, 3) for x in policy.normalizer.std]}",
         f"- training data digest: `{md.get('train_digest', 'n/a')}`",
-        f"- seed {cfg.get('seed', 'n/a')}; {cfg.get('epochs', 'n/a')} epochs; best validation "
-        f"epoch {md.get('best_epoch', 'n/a')} "
-        f"(RMSPE {100 * md.get('val_rmspe', float('nan')):.2f} %)",
-        f"- training wall time: {md.get('train_wall_s', float('nan')):.0f} s "
-        f"(one CPU thread)",
+        f"- recipe: {recipe}; seed {cfg.get('seed', 'n/a')}",
+        f"- kept: {kept} (validation RMSPE {100 * md.get('val_rmspe', float('nan')):.2f} %, "
+        f"{md.get('val_collisions', 'n/a')} validation collisions)",
+        "- training wall time: " + "; ".join(f"{s['trainer']} {s['wall_s']:.0f} s"
+                                            for s in stages if s.get("wall_s") is not None),
         f"- code version: {md.get('code_version', 'n/a')}",
     ]
+    if policy.envelope is not None:
+        lines += ["", "## Training envelope", "",
+                  "Decisions outside it are handed to SUMO by default (`--envelope allow` "
+                  "keeps learned control and counts them).", "", "```text",
+                  policy.envelope.describe(), "```"]
     lines += ["", "## Closed-loop test metrics", "",
-              "Warm-up on 10 observed steps, then 400 simulated steps with only the leader "
-              "replayed.", "", "```text", format_metrics(metrics, "the test split"), "```", ""]
+              f"Warm-up on {metrics.get('warmup_steps', '?')} observed steps, then "
+              f"{metrics.get('simulated_steps', '?')} simulated steps with only the leader "
+              "replayed; 95 % intervals resample test drivers.", "", "```text",
+              format_metrics(metrics, "the test split"), "```", ""]
     return "\n".join(lines)

@@ -62,24 +62,29 @@ class RolloutLoss:
 class ClosedLoopConfig:
     """The closed-loop training recipe of the shipped driver."""
 
-    actor: ActorSpec = field(default_factory=ActorSpec)
-    """Network (the ATD3 actor: RNN encoder, concat attention over T observations)."""
-    phases: tuple[tuple[int, int], ...] = ((100, 250), (400, 60))
+    actor: ActorSpec = field(default_factory=lambda: ActorSpec(hidden_size=64))
+    """Network: the ATD3 actor (RNN encoder, concat attention over T = 10 observations);
+    hidden 64 learnt as well as 100 here at 2.4x less compute per update."""
+    phases: tuple[tuple[int, int], ...] = ((100, 1200),)
     """(simulated steps per rollout, Adam updates) of each phase, in order."""
-    batch_size: int = 200
+    batch_size: int = 100
     """Rollouts per Adam update."""
     learning_rate: float = 1e-3
-    """Adam step size."""
+    """Adam step size at the start."""
+    final_lr_fraction: float = 0.1
+    """The step size decays along a cosine to this fraction of ``learning_rate`` at the last
+    update (1.0: constant)."""
     grad_clip_norm: float = 1.0
     """Gradient norm clip (backpropagation through hundreds of steps can spike)."""
-    loss: RolloutLoss = field(default_factory=RolloutLoss)
-    """Weights of the gap and barrier terms."""
+    loss: RolloutLoss = field(default_factory=lambda: RolloutLoss(barrier_gap_m=0.5))
+    """Weights of the gap and barrier terms (barrier under 0.5 m: NGSIM's queues stop at
+    1-2 m, which a 2 m barrier would push away)."""
     window_stride_steps: int = 10
     """Training windows start every this many rows of the recordings."""
     all_rows: bool = True
     """Cut windows from every recorded row of the training drivers (remainders and short
     segments too), not only from their 410-row episodes."""
-    eval_every_updates: int = 25
+    eval_every_updates: int = 100
     """Validation rollouts after every this many updates (and at the end)."""
     seed: int = 0
     """Seeds weight initialisation and batch order: the same seed gives the same actor."""
@@ -90,6 +95,8 @@ class ClosedLoopConfig:
         for name in ("batch_size", "window_stride_steps", "eval_every_updates"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1")
+        if not 0 < self.final_lr_fraction <= 1:
+            raise ValueError("final_lr_fraction must be in (0, 1]")
 
     @property
     def updates(self) -> int:
@@ -233,6 +240,9 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
     normalizer = fit_normalizer(train)
     actor = build_actor(config.actor)
     optimiser = torch.optim.Adam(actor.parameters(), lr=config.learning_rate)
+    f, total = config.final_lr_fraction, config.updates
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimiser, lambda k: f + (1 - f) * 0.5 * (1 + np.cos(np.pi * min(k, total) / total)))
     policy = Policy(actor, config.actor, normalizer, dt_s=train.dt_s,
                     envelope=TrainingEnvelope.of(train))
     history: list[dict] = []
@@ -250,6 +260,7 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                              "training data")
         actor.load_state_dict(ckpt["actor"])
         optimiser.load_state_dict(ckpt["optimiser"])
+        schedule.load_state_dict(ckpt["schedule"])
         generator.set_state(ckpt["generator"])
         torch.set_rng_state(ckpt["torch_rng"])
         history, best, update = ckpt["history"], ckpt["best"], ckpt["update"]
@@ -273,6 +284,7 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
             loss.backward()
             torch.nn.utils.clip_grad_norm_(actor.parameters(), config.grad_clip_norm)
             optimiser.step()
+            schedule.step()
             update += 1
             terms.append(parts)
             bar.update()
@@ -296,7 +308,8 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                     save_checkpoint(ckpt_path, {
                         "trainer": "closed_loop", "config": config.to_dict(),
                         "train_digest": train_digest, "actor": actor.state_dict(),
-                        "optimiser": optimiser.state_dict(), "generator": generator.get_state(),
+                        "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict(),
+                        "generator": generator.get_state(),
                         "torch_rng": torch.get_rng_state(), "history": history, "best": best,
                         "update": update})
                 if stop is not None and stop():
