@@ -7,7 +7,7 @@ import pytest
 
 from atd3_sumo.cli import main
 from atd3_sumo.data.synthetic import synthetic_episodes
-from atd3_sumo.evaluation.benchmark import METHODS, PAPER_RMSPE_PCT, showcase_episode, summarise
+from atd3_sumo.evaluation.benchmark import METHODS, showcase_episode, summarise
 
 
 @pytest.fixture(scope="module")
