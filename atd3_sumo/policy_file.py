@@ -62,7 +62,7 @@ class Policy:
         """(min, max) acceleration the actor can command, m/s²."""
         return (self.spec.accel_min_mps2, self.spec.accel_max_mps2)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, states_si: np.ndarray) -> PolicyOutput:
         """One batched forward pass. ``states_si``: (B, T', 3) with T' >= T, oldest first."""
         states = np.asarray(states_si, dtype=np.float32)

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from atd3_sumo.sumo.controller import ControllerConfig
 from atd3_sumo.sumo.replay import FOLLOWER, ReplayHook, load_replay_episode
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import AdSegment, DecelerationZone, load_scenario
@@ -24,6 +25,8 @@ from atd3_sumo.sumo.scenario import AdSegment, DecelerationZone, load_scenario
 pytestmark = pytest.mark.sumo
 
 ZONE = DecelerationZone(start_m=350.0, length_m=250.0, speed_mps=15.0)
+ALLOW = ControllerConfig(envelope="allow")
+"""Learned control kept outside the training envelope: these tests are about the effects."""
 
 
 def _zone_speeds(out):
@@ -39,7 +42,7 @@ def _zone_speeds(out):
 
 def test_deceleration_zone_slows_both_kinds(policy, tmp_path):
     base = load_scenario("highway")
-    cfg = RunConfig(seed=3, share=0.5, duration_s=45.0, progress=False)
+    cfg = RunConfig(seed=3, share=0.5, duration_s=45.0, progress=False, controller=ALLOW)
     with_zone = run_scenario(base.with_zones([ZONE]), policy, tmp_path / "z", cfg)
     run_scenario(base.with_zones([]), policy, tmp_path / "n", cfg)
     zl, zs = _zone_speeds(tmp_path / "z")
@@ -47,7 +50,7 @@ def test_deceleration_zone_slows_both_kinds(policy, tmp_path):
     assert len(zl) > 50 and len(zs) > 50 and len(nl) > 50 and len(ns) > 50
     assert zl.max() <= ZONE.speed_mps + 0.5 and zs.max() <= ZONE.speed_mps + 0.5
     assert nl.mean() > ZONE.speed_mps + 5 and ns.mean() > ZONE.speed_mps + 5
-    assert with_zone["interventions"].get("zone_limit", 0) > 0
+    assert with_zone["interventions_vehicle_steps"]["zone_limit"] > 0
 
 
 def test_ad_segment_degrades_following(policy, tmp_path):
@@ -58,8 +61,8 @@ def test_ad_segment_degrades_following(policy, tmp_path):
     for name, scenario in (("plain", replay), ("ad", replace(replay, ad_segments=(ad,)))):
         hook = ReplayHook(scenario, episode, policy.history_steps)
         summary = run_scenario(scenario, policy, tmp_path / name,
-                               RunConfig(seed=1, duration_s=hook.duration_s, progress=False),
-                               hook)
+                               RunConfig(seed=1, duration_s=hook.duration_s, progress=False,
+                                         controller=ALLOW), hook)
         trace = pd.read_parquet(tmp_path / name / "traces.parquet")
         runs[name] = (summary, trace[trace["vehicle"] == FOLLOWER])
     (plain, a), (distracted, b) = runs["plain"], runs["ad"]

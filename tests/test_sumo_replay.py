@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.evaluation.closed_loop import rollout
+from atd3_sumo.sumo.controller import ControllerConfig
 from atd3_sumo.sumo.replay import FOLLOWER, ReplayHook, load_replay_episode
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import load_scenario
@@ -28,12 +29,14 @@ def test_replay_scenario_matches_offline_closed_loop(policy, tmp_path):
     episodes = load_replay_episode(scenario)
     hook = ReplayHook(scenario, episodes, policy.history_steps)
     summary = run_scenario(scenario, policy, tmp_path / "out",
-                           RunConfig(seed=0, duration_s=hook.duration_s, progress=False), hook)
+                           RunConfig(seed=0, duration_s=hook.duration_s, progress=False,
+                                     controller=ControllerConfig(envelope="allow")), hook)
     trace = pd.read_parquet(tmp_path / "out" / "traces.parquet")
     follower = trace[trace["vehicle"] == FOLLOWER]
     offline = rollout(policy, episodes, policy.history_steps)
 
-    assert summary["interventions"] == {} and summary["collisions"] == 0
+    assert not any(summary["interventions_vehicle_steps"].values())
+    assert summary["collisions"] == 0
     assert (follower["control"] == "learned").all()  # warm-up came from the record
     # trace row 0 is episode row T-1 (the start); rows 1.. are the simulated rows T..L-1
     sumo_speed = follower["speed_mps"].to_numpy()[1:]

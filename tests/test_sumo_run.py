@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
+from atd3_sumo.sumo.controller import ControllerConfig
 from atd3_sumo.sumo.outputs import trace_columns
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import load_scenario
@@ -20,9 +21,13 @@ DURATION_S = 40.0
 @pytest.fixture(scope="module")
 def highway_run(policy, tmp_path_factory):
     out = tmp_path_factory.mktemp("hw") / "run"
-    summary = run_scenario(load_scenario("highway"), policy, out,
-                           RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False))
+    summary = run_scenario(load_scenario("highway"), policy, out, ALLOW)
     return out, summary
+
+
+ALLOW = RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False,
+                  controller=ControllerConfig(envelope="allow"))
+"""The shipped highway is far outside the shipped policy's envelope: keep learned control."""
 
 
 def test_outputs_and_summary(highway_run):
@@ -56,16 +61,55 @@ def test_trace_schema_and_no_vehicle_dropped(highway_run):
     assert learned["accel_applied_mps2"].notna().all()
     sumo_driven = trace[trace["control"] == "sumo"]
     assert sumo_driven["reason"].isin(["warmup", "no_leader", "lane_end"]).all()
+    assert summary_counts_match(out, trace)
+
+
+def summary_counts_match(out, trace) -> bool:
+    """The streamed summary counts equal those recounted from the trace on disk."""
+    from atd3_sumo.sumo.outputs import tally_trace
+
+    summary = json.loads((out / "summary.json").read_text())
+    again = tally_trace(trace).reasons()
+    return (summary["trace_rows"] == len(trace)
+            and all(summary[k] == v for k, v in again.items()))
     assert sumo_driven["accel_cmd_mps2"].isna().all()
 
 
 def test_same_seed_same_traces(highway_run, policy, tmp_path):
     out, _ = highway_run
     again = tmp_path / "again"
-    run_scenario(load_scenario("highway"), policy, again,
-                 RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False))
+    run_scenario(load_scenario("highway"), policy, again, ALLOW)
     pd.testing.assert_frame_equal(pd.read_parquet(out / "traces.parquet"),
                                   pd.read_parquet(again / "traces.parquet"))
+
+
+def test_envelope_handover_and_allow(highway_run, policy, tmp_path):
+    """By default a decision outside the envelope is SUMO's for that step (out_of_envelope);
+    'allow' keeps learned control and counts the same decisions as outside."""
+    _, allowed = highway_run
+    handed = run_scenario(load_scenario("highway"), policy, tmp_path / "h",
+                          RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False))
+    a, h = allowed["envelope"], handed["envelope"]
+    assert (a["in_force"], h["in_force"]) == ("allow", "handover")
+    assert a["decisions_outside"] > 0 and a["decisions_tested"] == allowed["learned_control_steps"]
+    assert allowed["handovers_to_sumo_vehicle_steps"]["out_of_envelope"] == 0
+    trace = pd.read_parquet(tmp_path / "h" / "traces.parquet")
+    out = trace[trace["reason"] == "out_of_envelope"]
+    assert len(out) == h["decisions_outside"] == \
+        handed["handovers_to_sumo_vehicle_steps"]["out_of_envelope"] > 0
+    assert (out["control"] == "sumo").all() and out["accel_cmd_mps2"].isna().all()
+    assert handed["learned_control_steps"] == h["decisions_inside"]
+    assert h["share_inside"] == pytest.approx(h["decisions_inside"] / h["decisions_tested"])
+
+
+def test_policy_without_envelope_keeps_learned_control(policy, tmp_path):
+    from dataclasses import replace
+
+    bare = replace(policy, envelope=None)
+    s = run_scenario(load_scenario("ring"), bare, tmp_path / "r",
+                     RunConfig(seed=0, share=1.0, duration_s=5.0, progress=False))
+    assert s["envelope"] == {"in_force": "no envelope", "decisions_tested": 0}
+    assert s["learned_control_steps"] > 0
 
 
 def test_cli_run_csv_and_bad_input(policy_path, tmp_path, capsys):

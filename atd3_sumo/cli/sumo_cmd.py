@@ -7,6 +7,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+from atd3_sumo.sumo.controller import ENVELOPE_MODES
 from atd3_sumo.sumo.scenario import NETWORKS_DIR
 
 SHIPPED_POLICY = NETWORKS_DIR.parent / "policies" / "atd3_ngsim.pt"
@@ -40,13 +41,22 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     p.add_argument("--csv", action="store_true", help="traces as CSV instead of Parquet")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _envelope_option(p)
+
+
+def _envelope_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--envelope", choices=ENVELOPE_MODES, default="handover",
+                   help="decisions outside the policy's training envelope: 'handover' (SUMO "
+                   "drives that step; default) or 'allow' (learned control, counted)")
 
 
 def _run_config(args):
+    from atd3_sumo.sumo.controller import ControllerConfig
     from atd3_sumo.sumo.runner import RunConfig
 
     return RunConfig(seed=args.seed, share=args.share, duration_s=args.duration, csv=args.csv,
-                     progress=not args.no_progress)
+                     progress=not args.no_progress,
+                     controller=ControllerConfig(envelope=args.envelope))
 
 
 def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None) -> dict:
@@ -65,25 +75,30 @@ def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = No
     return run_scenario(scenario, policy, out, cfg, hook)
 
 
-def _print(summary: dict, out: Path) -> None:
+def _print(summary: dict, out: Path) -> int:
+    """Print the summary; the exit code is 130 for a run stopped by a signal."""
     shown = {k: v for k, v in summary.items() if k != "run_config"}
     print(json.dumps(shown, indent=2))
+    if summary["interrupted"]:
+        print(f"interrupted after {summary['completed_steps']} of {summary['steps']} steps; "
+              f"partial outputs in {out}")
+        return 130
     print(f"outputs in {out}")
+    return 0
 
 
 def cmd_run(args) -> int:
     summary = run_one(args.scenario, _policy(args.policy), Path(args.out), _run_config(args),
                       args.episode)
-    _print(summary, Path(args.out))
-    return 0
+    return _print(summary, Path(args.out))
 
 
 def cmd_demo(args) -> int:
+    from atd3_sumo.sumo.controller import ControllerConfig
     from atd3_sumo.sumo.runner import RunConfig
 
-    summary = run_one(DEMO_SCENARIO, _policy(None), Path(args.out), RunConfig(seed=args.seed))
-    _print(summary, Path(args.out))
-    return 0
+    cfg = RunConfig(seed=args.seed, controller=ControllerConfig(envelope=args.envelope))
+    return _print(run_one(DEMO_SCENARIO, _policy(None), Path(args.out), cfg), Path(args.out))
 
 
 def cmd_zones(args) -> int:
@@ -111,6 +126,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="the shipped policy on the shipped highway scenario")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    _envelope_option(p)
     p.set_defaults(func=cmd_demo)
 
     p = subparsers.add_parser("zones", help="compare deceleration-zone placements upstream "

@@ -12,7 +12,9 @@ segment's mean and SD, rounded up to whole steps, and may outlast the segment.
   speed difference grow as awareness falls) and returns to 1 afterwards.
 
 Each glance process draws from its own seeded generator, in sorted vehicle order, so a
-run's glances are reproducible.
+run's glances are reproducible. The SUMO side keeps its glance state here, per vehicle
+(:meth:`GlanceProcess.update`); the learned drivers' controller keeps it in its slot arrays
+and draws through :meth:`GlanceProcess.start`.
 """
 
 from __future__ import annotations
@@ -41,6 +43,30 @@ class GlanceProcess:
             return None
         return next((a for a in self.segments if a.start_m <= x_m < a.end_m), None)
 
+    def segment_index(self, x_m: np.ndarray) -> np.ndarray:
+        """Index of the (first) ad segment containing each chainage, -1 where none."""
+        x = np.asarray(x_m, dtype=np.float64)
+        index = np.full(x.shape, -1)
+        for k in range(len(self.segments) - 1, -1, -1):  # the first match wins
+            a = self.segments[k]
+            index[(x >= a.start_m) & (x < a.end_m)] = k
+        return index
+
+    def start(self, segment, speed_mps: float) -> int:
+        """Draw whether a driver in ``segment`` at ``speed_mps`` starts a glance this step:
+        its length in steps (>= 1), or 0 for none."""
+        if segment.glances_per_passage <= 0:
+            return 0
+        hazard = segment.glances_per_passage / segment.length_m * max(speed_mps, 0.0) \
+            * self.dt_s
+        if self.rng.random() >= -math.expm1(-hazard):
+            return 0
+        sigma2 = math.log1p((segment.glance_sd_s / segment.glance_mean_s) ** 2)
+        duration = self.rng.lognormal(math.log(segment.glance_mean_s) - sigma2 / 2,
+                                      math.sqrt(sigma2))
+        self.glances_started += 1
+        return max(math.ceil(duration / self.dt_s), 1)
+
     def update(self, vehicle: str, x_m: float, speed_mps: float) -> bool:
         """Advance one step for a vehicle at chainage ``x_m``; True while it is glancing."""
         left = self._glance_steps_left.get(vehicle, 0)
@@ -48,16 +74,10 @@ class GlanceProcess:
             self._glance_steps_left[vehicle] = left - 1
             return True
         seg = self.segment_at(x_m)
-        if seg is None or seg.glances_per_passage <= 0:
-            return False
-        hazard = seg.glances_per_passage / seg.length_m * max(speed_mps, 0.0) * self.dt_s
-        if self.rng.random() >= -math.expm1(-hazard):
-            return False
-        sigma2 = math.log1p((seg.glance_sd_s / seg.glance_mean_s) ** 2)
-        duration = self.rng.lognormal(math.log(seg.glance_mean_s) - sigma2 / 2, math.sqrt(sigma2))
-        self._glance_steps_left[vehicle] = max(math.ceil(duration / self.dt_s), 1) - 1
-        self.glances_started += 1
-        return True
+        steps = 0 if seg is None else self.start(seg, speed_mps)
+        if steps:
+            self._glance_steps_left[vehicle] = steps - 1
+        return steps > 0
 
     def forget(self, vehicle: str) -> None:
         """Drop a vehicle that left the simulation."""

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+import numpy as np
+
 NETWORKS_DIR = Path(__file__).resolve().parents[2] / "networks"
 """The scenarios shipped with the project."""
 LEARNED_TYPE = "learned"
@@ -314,19 +316,20 @@ def _placed(group: PlacedVehicles, k: int, scenario: Scenario, lengths) -> list[
     return out
 
 
-def zone_speed_limit_mps(zones, x_m: float) -> float:
-    """The strictest deceleration-zone limit at chainage ``x_m`` (inf where none applies).
+def zone_speed_limit_mps(zones, x_m):
+    """The strictest deceleration-zone limit at chainage ``x_m`` (inf where none applies);
+    a float for a scalar, an array for an array of chainages.
 
     Inside a zone: its speed. Upstream: the braking envelope sqrt(v_z² + 2 b d) (d the
     distance to the zone), so a vehicle that keeps under it decelerates at b at most and
-    enters at the zone speed instead of braking at the zone's edge.
+    enters at the zone speed instead of braking at the zone's edge. Off the main line
+    (NaN chainage) no zone applies.
     """
-    limit = math.inf
-    if math.isnan(x_m):
-        return limit
+    x = np.asarray(x_m, dtype=np.float64)
+    limit = np.full(x.shape, math.inf)
     for z in zones:
-        if x_m >= z.end_m:
-            continue
-        d = max(z.start_m - x_m, 0.0)
-        limit = min(limit, math.sqrt(z.speed_mps**2 + 2.0 * z.approach_decel_mps2 * d))
-    return limit
+        upstream = x < z.end_m  # False for NaN
+        d = np.maximum(z.start_m - x[upstream], 0.0)
+        limit[upstream] = np.minimum(limit[upstream],
+                                     np.sqrt(z.speed_mps**2 + 2.0 * z.approach_decel_mps2 * d))
+    return float(limit) if limit.ndim == 0 else limit

@@ -29,8 +29,14 @@ class MaxSpeedCaps:
         self._original: dict[str, float] = {}
         self._current: dict[str, float] = {}
 
+    @property
+    def capped(self):
+        """Vehicles whose maximum speed is capped now (an update may release them)."""
+        return self._original.keys()
+
     def update(self, vehicle: str, x_m: float) -> None:
-        """Cap (or release) one vehicle at chainage ``x_m``."""
+        """Cap (or release) one vehicle at chainage ``x_m`` (no-op where no zone limit
+        applies and the vehicle is not capped)."""
         import libsumo
 
         limit = zone_speed_limit_mps(self.zones, x_m)
