@@ -61,6 +61,7 @@ def test_trace_schema_and_no_vehicle_dropped(highway_run):
     assert learned["accel_applied_mps2"].notna().all()
     sumo_driven = trace[trace["control"] == "sumo"]
     assert sumo_driven["reason"].isin(["warmup", "no_leader", "lane_end"]).all()
+    assert sumo_driven["accel_cmd_mps2"].isna().all()
     assert summary_counts_match(out, trace)
 
 
@@ -72,7 +73,6 @@ def summary_counts_match(out, trace) -> bool:
     again = tally_trace(trace).reasons()
     return (summary["trace_rows"] == len(trace)
             and all(summary[k] == v for k, v in again.items()))
-    assert sumo_driven["accel_cmd_mps2"].isna().all()
 
 
 def test_same_seed_same_traces(highway_run, policy, tmp_path):

@@ -36,11 +36,12 @@ Life cycle (the reason is written to the trace):
 - junction-internal lanes are driven like any lane (getLeader looks across junctions);
   their chainage is measured too, so zones and ads stay continuous there.
 
-Faults are survived and counted in :attr:`LearnedDriverController.faults`: a vehicle that
-vanishes (removed by SUMO or a user) between steps is dropped; one off the road (teleporting)
-has no row for that step (SUMO's FCD has none either); a leader that vanishes between the
-leader query and its speed read counts as no leader. A lane's legal speed is read once per
-lane (zones act through vehicle caps and the zone fail-safe, never through lane speeds).
+Faults are survived and counted in :attr:`LearnedDriverController.faults`: a vehicle removed
+by SUMO (a collision under ``collision.action remove``) or a user is dropped, and counted
+when it leaves away from its route's end or vanishes while being read; one off the road
+(teleporting) has no row for that step (SUMO's FCD has none either); a leader that vanishes
+between the leader query and its speed read counts as no leader. A lane's legal speed is read
+once per lane (zones act through vehicle caps and the zone fail-safe, never lane speeds).
 """
 
 from __future__ import annotations
@@ -105,7 +106,9 @@ class LearnedDriverController:
         self.T = policy.history_steps
         self.glances = GlanceProcess(scenario.ad_segments, dt_s, seed)
         self.faults: Counter = Counter()
-        """Faults survived: vanished_vehicles, off_road_vehicle_steps, leader_vanished."""
+        """Faults survived: removed_vehicles (arrived away from their route's end),
+        vanished_vehicles (gone while being read), off_road_vehicle_steps (teleporting),
+        leader_vanished."""
         # per-slot state; a vehicle keeps its slot from departure to arrival
         self._slot: dict[str, int] = {}
         self._free: list[int] = []
@@ -115,7 +118,7 @@ class LearnedDriverController:
         # per-lane cache: lane id -> code; arrays indexed by code
         self._lane_code: dict[str, int] = {}
         self._lane_cols: dict[str, list] = {"lane": [], "edge": [], "start_m": [],
-                                            "max_mps": [], "dead_end": []}
+                                            "max_mps": [], "length_m": [], "dead_end": []}
         self._lanes: dict[str, np.ndarray] = {}
 
     def _alloc(self, capacity: int) -> None:
@@ -128,7 +131,11 @@ class LearnedDriverController:
             "decel_mps2": np.zeros(capacity),
             "learned_mode": np.zeros(capacity, bool),
             "glance_left": np.zeros(capacity, np.int64),
+            "last_lane": np.full(capacity, -1, np.int64),
+            "last_pos_m": np.zeros(capacity),
+            "last_speed_mps": np.zeros(capacity),
         }
+        self._route_end = getattr(self, "_route_end", {})
         for name, arr in grown.items():
             if n_old:
                 arr[:n_old] = getattr(self, name)
@@ -158,6 +165,8 @@ class LearnedDriverController:
         self.decel_mps2[s] = libsumo.vehicle.getDecel(vehicle)
         self.learned_mode[s] = False
         self.glance_left[s] = 0
+        self.last_lane[s] = -1
+        self._route_end[vehicle] = libsumo.vehicle.getRoute(vehicle)[-1]
         bisect.insort(self._ids, vehicle)
         self._order = None
 
@@ -166,6 +175,7 @@ class LearnedDriverController:
         s = self._slot.pop(vehicle, None)
         if s is None:
             return
+        del self._route_end[vehicle]
         self._free.append(s)
         del self._ids[bisect.bisect_left(self._ids, vehicle)]
         self._order = None
@@ -184,10 +194,25 @@ class LearnedDriverController:
         import libsumo
 
         for vid in libsumo.simulation.getArrivedIDList():
+            if vid in self._slot and not self._at_route_end(vid):
+                self.faults["removed_vehicles"] += 1
             self.forget(vid)
         for vid in libsumo.simulation.getDepartedIDList():
             if libsumo.vehicle.getTypeID(vid) == LEARNED_TYPE:
                 self.register(vid)
+
+    def _at_route_end(self, vehicle: str) -> bool:
+        """Whether a vehicle that arrived was last seen about to leave its route's last
+        edge (a normal arrival) rather than somewhere along it (removed by SUMO, e.g. after
+        a collision, or by a user)."""
+        s = self._slot[vehicle]
+        code = self.last_lane[s]
+        if code < 0:
+            return True  # arrived before it was ever read: nothing to tell
+        lanes = self._lanes
+        reach = self.last_pos_m[s] + 2 * self.last_speed_mps[s] * self.dt_s + 0.5
+        return lanes["edge"][code] == self._route_end[vehicle] and \
+            reach >= lanes["length_m"][code]
 
     def _order_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         if self._order is None:
@@ -208,9 +233,11 @@ class LearnedDriverController:
         cols["edge"].append(edge)
         cols["start_m"].append(math.nan if start is None else start)
         cols["max_mps"].append(libsumo.lane.getMaxSpeed(lane))
+        cols["length_m"].append(libsumo.lane.getLength(lane))
         cols["dead_end"].append(lane in self.corridor.dead_end_lanes)
         self._lanes = {**{k: np.asarray(cols[k], dtype=object) for k in ("lane", "edge")},
-                       **{k: np.asarray(cols[k]) for k in ("start_m", "max_mps", "dead_end")}}
+                       **{k: np.asarray(cols[k]) for k in ("start_m", "max_mps", "length_m",
+                                                         "dead_end")}}
         self._lane_code[lane] = code
         return code
 
@@ -270,6 +297,8 @@ class LearnedDriverController:
         if not keep.all():
             ids, slots, speed, pos, dist, leader_speed, code, leader = (
                 a[keep] for a in (ids, slots, speed, pos, dist, leader_speed, code, leader))
+        self.last_lane[slots], self.last_pos_m[slots], self.last_speed_mps[slots] = \
+            code, pos, speed
         gap = dist + self.min_gap_m[slots]
         has_leader = gap <= look  # getLeader may look further than asked; NaN: none
         gap[~has_leader] = np.nan
@@ -279,7 +308,7 @@ class LearnedDriverController:
             lane_info = {k: a[code] for k, a in self._lanes.items()}
         else:
             lane_info = {"lane": leader, "edge": leader, "start_m": pos, "max_mps": pos,
-                         "dead_end": keep[:0]}
+                         "length_m": pos, "dead_end": keep[:0]}
         chainage = lane_info["start_m"] + pos
         glancing = self._glance(slots, chainage, speed)
         # windows: new observation in, oldest out; cleared without a leader; stale while glancing
@@ -369,15 +398,16 @@ class LearnedDriverController:
         set_accel, dt = v.setAcceleration, self.dt_s
         for vid, a in zip(ids[ready].tolist(), applied[ready].tolist(), strict=True):
             set_accel(vid, a, dt)
-        # the caps bind whenever SUMO drives; update() is a no-op elsewhere, so only
-        # vehicles under a zone limit (or its approach) or capped now are visited
-        caps = self.caps
-        if self.scenario.zones or caps.capped:
-            limited = np.isfinite(obs["zone_limit_mps"])
-            if caps.capped:
-                limited |= np.isin(ids, list(caps.capped))
-            for i in np.flatnonzero(limited):
-                caps.update(ids[i], obs["chainage_m"][i])
+        # the caps bind whenever SUMO drives; apply() is a no-op where no zone limit
+        # applies to an uncapped vehicle, so only the others are visited
+        caps, limit = self.caps, obs["zone_limit_mps"]
+        limited = np.flatnonzero(np.isfinite(limit))
+        for i in limited:
+            caps.apply(ids[i], float(limit[i]))
+        if caps.capped:
+            visited = set(ids[limited].tolist())
+            for vid in [v for v in caps.capped if v in self._slot and v not in visited]:
+                caps.apply(vid, math.inf)
 
     def _record(self, time_s: float, obs: dict, decision: dict, reason: np.ndarray) -> dict:
         """This step's columns (see :meth:`step`)."""

@@ -76,9 +76,14 @@ class StreamedTable:
             import pyarrow.csv as pc
 
             return pc.CSVWriter(str(self.path), self.schema)
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
-        return pq.ParquetWriter(str(self.path), self.schema)
+        # dictionary encoding pays for the repetitive strings only; tried on the float
+        # columns it costs more than half of the write time
+        strings = [f.name for f in self.schema
+                   if pa.types.is_string(f.type) or pa.types.is_large_string(f.type)]
+        return pq.ParquetWriter(str(self.path), self.schema, use_dictionary=strings)
 
     def write(self, table) -> None:
         """Append a pyarrow Table (cast to the schema; column order is the schema's)."""

@@ -4,7 +4,9 @@ SUMO runs with: 0.1 s steps (the policy's), ``--step-method.ballistic`` (positio
 the trapezoid of the speeds, as in the replay physics), a seed always, collisions detected
 on physical contact only (``--collision.mingap-factor 0``, junctions too) and handled as
 ``RunConfig.collision_action`` says (default ``warn``: kept, so no teleport or removal hides
-one), jam teleports off, an SSM device on every vehicle (TTC, DRAC, PET).
+one), jam teleports off (by default), an SSM device on every vehicle (TTC, DRAC, PET).
+Faults are survived and counted in the summary: teleports, vehicles removed mid-run,
+leaders that vanish, invalid actor outputs, emergency braking, collisions.
 
 Outputs are streamed (:mod:`atd3_sumo.sumo.outputs`): traces and FCD go to disk in blocks
 as the run goes, so memory stays flat in run length. Everything is written into a staging
@@ -99,6 +101,8 @@ class RunConfig:
     """What SUMO does on a collision (one of COLLISION_ACTIONS); reported in the summary."""
     block_steps: int = 100
     """Steps between two writes of the streamed outputs (FCD, traces)."""
+    time_to_teleport_s: float = -1.0
+    """SUMO's --time-to-teleport: a vehicle stuck this long jumps ahead; -1 = never."""
 
     def __post_init__(self):
         if self.collision_action not in COLLISION_ACTIONS:
@@ -132,7 +136,7 @@ def sumo_command(scenario: Scenario, demand: Path, staging: Path, cfg: RunConfig
         "--step-method.ballistic", "true", "--seed", str(int(cfg.seed)),
         "--collision.action", cfg.collision_action, "--collision.mingap-factor", "0",
         "--collision.check-junctions", "true", "--collision-output",
-        str(staging / "collisions.xml"), "--time-to-teleport", "-1",
+        str(staging / "collisions.xml"), "--time-to-teleport", str(cfg.time_to_teleport_s),
         # FCD as CSV, converted to Parquet as it grows (SUMO's own Parquet writer keeps the
         # whole file in memory); 6 decimals keep float32 precision
         "--fcd-output", str(staging / FCD_CSV), "--precision", "6",
@@ -258,6 +262,7 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration, st
             wall = time.perf_counter() - wall0
         finally:
             libsumo.close()
+    finalize0 = time.perf_counter()
     traces.close()
     fcd.pump(final=True)
     (staging / FCD_CSV).unlink(missing_ok=True)
@@ -267,6 +272,7 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration, st
 
     coll = pd.DataFrame(collisions, columns=list(COLLISION_COLUMNS))
     coll.to_csv(staging / "collisions.csv", index=False)
+    finalize = time.perf_counter() - finalize0
     pairs = {tuple(sorted((c["collider"], c["victim"]))) for c in collisions}
     learned_pairs = {tuple(sorted((c["collider"], c["victim"]))) for c in collisions
                      if LEARNED_TYPE in (c["collider_type"], c["victim_type"])}
@@ -297,18 +303,20 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration, st
         "collisions_involving_learned": len(learned_pairs),
         "emergency_braking": {
             "sumo_warnings": emergency_braking_warnings(staging / "sumo.log"),
-            "learned_hard_braking_vehicle_steps": tally.hard_braking_steps,
-            "learned_hard_braking_events": tally.hard_braking_events,
+            "learned_braking_beyond_decel_vehicle_steps": tally.hard_braking_steps,
+            "learned_braking_beyond_decel_events": tally.hard_braking_events,
         },
         "faults": {"teleports": teleports,
                    **{k: int(controller.faults.get(k, 0)) for k in
-                      ("vanished_vehicles", "off_road_vehicle_steps", "leader_vanished")},
+                      ("removed_vehicles", "vanished_vehicles", "off_road_vehicle_steps",
+                       "leader_vanished")},
                    "invalid_action_vehicle_steps":
                        tally.reason_steps.get("invalid_action", 0)},
         "ssm": ssm_summary(conflicts, s.ttc_threshold_s, s.drac_threshold_mps2,
                            s.pet_threshold_s),
         "trace_rows": traces.table.rows,
         "wall_time_s": wall,
+        "output_finalize_s": finalize,
         "real_time_factor": completed * DT_S / wall if wall > 0 else None,
         "run_config": asdict(cfg),
     }

@@ -35,11 +35,14 @@ class MaxSpeedCaps:
         return self._original.keys()
 
     def update(self, vehicle: str, x_m: float) -> None:
-        """Cap (or release) one vehicle at chainage ``x_m`` (no-op where no zone limit
-        applies and the vehicle is not capped)."""
+        """Cap (or release) one vehicle at chainage ``x_m``."""
+        self.apply(vehicle, zone_speed_limit_mps(self.zones, x_m))
+
+    def apply(self, vehicle: str, limit: float) -> None:
+        """Cap (or release) one vehicle under the zone limit ``limit`` (m/s) at its place: a
+        no-op where no zone limit applies (inf) and the vehicle is not capped."""
         import libsumo
 
-        limit = zone_speed_limit_mps(self.zones, x_m)
         original = self._original.get(vehicle)
         if original is None:
             if math.isinf(limit):
