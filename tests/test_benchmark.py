@@ -48,7 +48,7 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
 
 def test_missing_cache_is_a_clear_error(tmp_path, capsys):
     assert main(["benchmark", "--quick", "--data-dir", str(tmp_path), "--out",
-                 str(tmp_path / "o")]) == 1
+                 str(tmp_path / "o")]) == 2
     assert "data prepare" in capsys.readouterr().err
 
 

@@ -156,7 +156,7 @@ def test_cli_prepare_prints_summary(sources, tmp_path, capsys):
     assert "US-101" in first and "I-80" in first and "segments split: none" in first
     assert main([*argv, "--episode-steps", "200", "--seed", "2"]) == 0
     assert "cache hit" in capsys.readouterr().out
-    assert main(["data", "prepare", "--source", str(tmp_path / "missing")]) == 1
+    assert main(["data", "prepare", "--source", str(tmp_path / "missing")]) == 2
 
 
 @pytest.mark.skipif(not NGSIM.is_dir(), reason=f"NGSIM sources not found at {NGSIM}")

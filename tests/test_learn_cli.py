@@ -68,5 +68,5 @@ def test_attention_outputs(trained, tmp_path):
 
 
 def test_missing_policy_is_a_clear_error(tmp_path, capsys):
-    assert main(["evaluate", str(tmp_path / "nope.pt")]) == 1
+    assert main(["evaluate", str(tmp_path / "nope.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err

@@ -75,7 +75,7 @@ def test_cli_run_csv_and_bad_input(policy_path, tmp_path, capsys):
     assert rc == 0
     assert (out / "traces.csv").is_file() and (out / "summary.json").is_file()
     assert main(["run", "ring", "--policy", str(tmp_path / "none.pt"), "--out",
-                 str(tmp_path / "x")]) == 1
+                 str(tmp_path / "x")]) == 2
     assert "does not exist" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["run", "ring", "--share", "1.5", "--out", str(tmp_path / "y")])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -41,11 +42,17 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
 
 
 def _episodes(args):
+    """The episodes to score; files or pairs of --data left out are said on stderr."""
     from atd3_sumo.data.prepare import load_episodes, load_split
+    from atd3_sumo.data.table import IngestReport
 
-    if args.data:
-        return load_episodes(args.data)
-    return load_split(args.split, args.cache)
+    if not args.data:
+        return load_split(args.split, args.cache)
+    report = IngestReport()
+    episodes = load_episodes(args.data, report=report)
+    for i in report.of_kind("rejected_file") + report.of_kind("rejected_pair"):
+        print(f"atd3-sumo {args.command}: left out {i.describe()}", file=sys.stderr)
+    return episodes
 
 
 def _train(args) -> int:

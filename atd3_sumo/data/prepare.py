@@ -185,12 +185,23 @@ def load_episodes(
     """All episodes of the given NGSIM files or directories, uncached and unsplit.
 
     For evaluating on a user's own extract; ``report`` (if given) collects the repairs and
-    rejections. Raises FileNotFoundError when no file of a known layout is found.
+    rejections. Raises FileNotFoundError when no file of a known layout is found, and
+    DataValidationError (saying what was rejected) when not one episode could be cut.
     """
     config = config or PrepareConfig()
     report = report if report is not None else IngestReport()
     files = _discover([Path(s) for s in sources])
-    return cut_episodes(_load_files(files, config.load, report, False), config.episodes, report)
+    table = _load_files(files, config.load, report, False)
+    episodes = cut_episodes(table, config.episodes, report)
+    if not len(episodes):
+        rejected = report.of_kind("rejected_file") + report.of_kind("rejected_pair")
+        longest = int(table.groupby("pair_id").size().max()) if len(table) else 0
+        why = "; ".join(i.describe() for i in rejected[:3]) + "; ..." * (len(rejected) > 3)
+        raise DataValidationError(
+            f"no {config.episodes.rows}-row episode in {[str(s) for s in sources]}: "
+            + (f"rejected {why}" if rejected else f"the longest valid segment has {longest} rows")
+        )
+    return episodes
 
 
 def _discover(sources: list[Path]) -> list[SourceFile]:

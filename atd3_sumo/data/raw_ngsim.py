@@ -34,6 +34,8 @@ from atd3_sumo.data.table import (
     FORWARD_DIFFERENCE,
     RECORDED,
     IngestReport,
+    check_numeric_columns,
+    read_csv_table,
     require_columns,
     validate_pairs,
 )
@@ -41,6 +43,10 @@ from atd3_sumo.units import FT_TO_M
 
 SOURCE = "ngsim_raw"
 REQUIRED = ("Vehicle_ID", "Frame_ID", "Local_Y", "v_Vel", "Lane_ID", "Preceding")
+KEYS = ("Vehicle_ID", "Frame_ID", "Lane_ID", "Preceding")
+"""Identity and frame columns: a missing one could not be blamed on a pair later."""
+NUMERIC = (*REQUIRED, "Local_X", "v_Length", "v_Acc")
+"""Columns the loader computes with."""
 FULL_LAYOUT = (
     "Vehicle_ID",
     "Frame_ID",
@@ -72,18 +78,21 @@ _KNOWN = {c.lower(): c for c in (*FULL_LAYOUT, "Location")}
 
 
 def read_raw_ngsim(path: Path) -> pd.DataFrame:
-    """Read a raw NGSIM file (CSV with header, or header-less whitespace .txt)."""
+    """Read a raw NGSIM file (CSV with header, or header-less whitespace .txt); the columns
+    it uses are numbers, or DataValidationError names the file, row and column."""
     path = Path(path)
-    with open(path) as f:
+    with open(path, errors="replace") as f:  # a binary file is named by the reader below
         first = f.readline()
     if first[:1].isdigit():
         fields = first.split()
         if len(fields) != len(FULL_LAYOUT):
             require_columns([], REQUIRED, f"{path} (header-less, {len(fields)} fields)")
-        return pd.read_csv(path, sep=r"\s+", header=None, names=list(FULL_LAYOUT))
-    raw = pd.read_csv(path, low_memory=False)
-    # Releases differ in capitalisation only; keep the official spelling.
-    return raw.rename(columns={c: _KNOWN.get(c.lower(), c) for c in raw.columns})
+        raw = read_csv_table(path, sep=r"\s+", header=None, names=list(FULL_LAYOUT))
+    else:
+        raw = read_csv_table(path, low_memory=False)
+        # Releases differ in capitalisation only; keep the official spelling.
+        raw = raw.rename(columns={c: _KNOWN.get(c.lower(), c) for c in raw.columns})
+    return check_numeric_columns(raw, path, REQUIRED, NUMERIC, KEYS)
 
 
 def _site_and_period(path: Path, location: str | None) -> tuple[str, str]:
@@ -102,7 +111,6 @@ def load_raw_ngsim(
     report = report if report is not None else IngestReport()
     path = Path(path)
     raw = read_raw_ngsim(path)
-    require_columns(raw.columns, REQUIRED, str(path))
     raw["row"] = np.arange(1, len(raw) + 1)
     has_x, has_len = "Local_X" in raw, "v_Length" in raw
     lateral = (

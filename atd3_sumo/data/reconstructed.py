@@ -26,6 +26,7 @@ from atd3_sumo.data.table import (
     RECORDED,
     DataValidationError,
     IngestReport,
+    read_source_csv,
     require_columns,
     validate_pairs,
 )
@@ -85,12 +86,13 @@ def load_reconstructed(
     cfg = cfg or LoadConfig()
     report = report if report is not None else IngestReport()
     path = Path(path)
-    raw = pd.read_csv(path)
-    require_columns(raw.columns, COLUMNS, str(path))
+    raw = read_source_csv(path, COLUMNS, COLUMNS)
     ident = pair_identity(path)
-    # dv itself is not used (ΔV is recomputed), but a wrong sign means a different layout.
-    dv_ok = np.isclose(raw["dv"], raw["v_follower"] - raw["v_leader"], atol=1e-6)
-    dv_ok |= raw[["dv", "v_follower", "v_leader"]].isna().any(axis=1).to_numpy()
+    # dv itself is not used (ΔV is recomputed), but a wrong sign means a different layout;
+    # rows with NaN or inf are left to validation, which names them.
+    dv_cols = raw[["dv", "v_follower", "v_leader"]].to_numpy(dtype=float)
+    dv_ok = np.isclose(dv_cols[:, 0], dv_cols[:, 1] - dv_cols[:, 2], atol=1e-6)
+    dv_ok |= ~np.isfinite(dv_cols).all(axis=1)
     if not dv_ok.all():
         i = int(np.argmax(~dv_ok))
         raise DataValidationError(

@@ -9,7 +9,10 @@ every split or rejection is recorded in an :class:`IngestReport`.
 
 from __future__ import annotations
 
+import re
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -81,6 +84,13 @@ class Issue:
     row: int | None = None
     """1-based data row, where one row is to blame."""
 
+    def describe(self) -> str:
+        """One line: file, row, what happened, pair (a message may name its file already)."""
+        where = "" if self.file in self.message else self.file
+        where += f", row {self.row}" * (self.row is not None and "row" not in self.message)
+        return f"{where}: {self.message}".lstrip(": ") + f" (pair {self.pair_id})" * bool(
+            self.pair_id)
+
 
 @dataclass
 class IngestReport:
@@ -114,6 +124,72 @@ def require_columns(columns, required, file: str) -> None:
         raise DataValidationError(f"{file}: missing column(s) {missing}; found {list(columns)}")
 
 
+def read_source_csv(
+    path: Path, required: Sequence[str], numeric: Sequence[str], keys: Sequence[str] = (), **kw
+) -> pd.DataFrame:
+    """:func:`read_csv_table`, then :func:`check_numeric_columns`."""
+    return check_numeric_columns(read_csv_table(path, **kw), path, required, numeric, keys)
+
+
+def read_csv_table(path: Path, **kw) -> pd.DataFrame:
+    """:func:`pandas.read_csv` (``kw`` passed on); an empty, binary or unparsable file raises
+    DataValidationError naming the file (and the row where the parser names a line)."""
+    try:
+        raw = pd.read_csv(path, **kw)
+    except pd.errors.EmptyDataError as exc:
+        raise DataValidationError(f"{path}: empty file, no header or data") from exc
+    except UnicodeDecodeError as exc:
+        raise DataValidationError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") \
+            from exc
+    except (pd.errors.ParserError, ValueError) as exc:
+        line = re.search(r"line (\d+)", str(exc))
+        header_lines = 0 if kw.get("header", "infer") is None else 1
+        where = f", row {int(line.group(1)) - header_lines}" if line else ""
+        reason = str(exc).strip().replace("\n", " ")
+        raise DataValidationError(f"{path}{where}: not a readable CSV table ({reason})") from exc
+    if not isinstance(raw.index, pd.RangeIndex):  # pandas takes extra leading fields as index
+        raise DataValidationError(f"{path}, row 1: more fields than the header's {raw.shape[1]}")
+    return raw
+
+
+def check_numeric_columns(
+    raw: pd.DataFrame,
+    path: Path,
+    required: Sequence[str],
+    numeric: Sequence[str],
+    keys: Sequence[str] = (),
+) -> pd.DataFrame:
+    """Require columns and numbers; raise DataValidationError naming file, row and column.
+
+    Every cell of the ``numeric`` columns present must be a number ('' and 'nan' read as
+    NaN, 'inf' as inf: :func:`validate_pairs` rejects those pairs with their row); ``keys``
+    (identities, frame numbers: no later check could name them) must also be finite. Rows
+    are 1-based data rows, as in the pair table. Returns ``raw`` with those columns as float.
+    """
+    require_columns(raw.columns, required, str(path))
+    for col in [c for c in numeric if c in raw]:
+        values = raw[col]
+        if pd.api.types.is_bool_dtype(values):  # 'True'/'False' cells: not numbers either
+            values = values.astype("string")
+        if not pd.api.types.is_numeric_dtype(values):
+            as_number = pd.to_numeric(values, errors="coerce")
+            bad = as_number.isna() & values.notna()
+            if bad.any():
+                i = int(np.argmax(bad.to_numpy()))
+                raise DataValidationError(
+                    f"{path}, row {i + 1}, column {col!r}: {values.iloc[i]!r} is not a number"
+                )
+            raw[col] = as_number.astype(float)
+    for col in keys:
+        bad = ~np.isfinite(raw[col].to_numpy(dtype=float))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise DataValidationError(
+                f"{path}, row {i + 1}, column {col!r}: {raw[col].iloc[i]} is not a finite number"
+            )
+    return raw
+
+
 def check_speed_units(table: pd.DataFrame, cfg: LoadConfig, file: str) -> None:
     """Compare speeds with Δposition/Δt over moving steps; raise naming the likely unit slip.
 
@@ -121,15 +197,17 @@ def check_speed_units(table: pd.DataFrame, cfg: LoadConfig, file: str) -> None:
     splices do not move the median, a unit slip moves all of it.
     """
     same = table["pair_id"].to_numpy()[1:] == table["pair_id"].to_numpy()[:-1]
-    dt = np.diff(table["t_s"].to_numpy())
+    dt = np.diff(table["t_s"].to_numpy(dtype=float))
     for who, pos, spd in (
         ("follower", "position_m", "speed_mps"),
         ("leader", "leader_position_m", "leader_speed_mps"),
     ):
-        v = table[spd].to_numpy()
-        rate = np.diff(table[pos].to_numpy()) / np.where(dt > 0, dt, np.nan)
+        v = table[spd].to_numpy(dtype=float)
+        rate = np.diff(table[pos].to_numpy(dtype=float)) / np.where(dt > 0, dt, np.nan)
         v_mid = 0.5 * (v[1:] + v[:-1])
-        ok = same & (np.abs(dt - cfg.dt_s) < 1e-3) & (rate > 1.0) & (v_mid > 0.1)
+        with np.errstate(invalid="ignore"):  # non-finite rows are rejected per pair later
+            ok = same & (np.abs(dt - cfg.dt_s) < 1e-3) & (rate > 1.0) & (v_mid > 0.1)
+        ok &= np.isfinite(v_mid) & np.isfinite(rate)
         if not ok.any():
             continue  # nothing moves: units cannot be checked, and nothing depends on them
         ratio = float(np.median(v_mid[ok] / rate[ok]))
@@ -147,14 +225,17 @@ def _first_problem(seg: pd.DataFrame, cfg: LoadConfig) -> tuple[int, str] | None
     """The first (row, reason) that makes a pair unusable, or None."""
     rows = seg["row"].to_numpy()
     numeric = seg[list(NUMERIC_COLUMNS)].to_numpy(dtype=float)
-    nan = np.isnan(numeric)
     if (seg["accel_source"] == RECORDED).any():
-        nan = np.column_stack([nan, np.isnan(seg["accel_mps2"].to_numpy(dtype=float))])
-    if nan.any():
-        i = int(np.argmax(nan.any(axis=1)))
+        numeric = np.column_stack([numeric, seg["accel_mps2"].to_numpy(dtype=float)])
+    bad = ~np.isfinite(numeric)
+    if bad.any():
+        i = int(np.argmax(bad.any(axis=1)))
         names = [*NUMERIC_COLUMNS, "accel_mps2"]
-        bad = [names[j] for j in np.flatnonzero(nan[i])]
-        return rows[i], f"missing value (NaN) in {bad}"
+        nan = [names[j] for j in np.flatnonzero(np.isnan(numeric[i]))]
+        inf = [names[j] for j in np.flatnonzero(np.isinf(numeric[i]))]
+        what = [f"missing value (NaN) in {nan}"] * bool(nan)
+        what += [f"infinite value in {inf}"] * bool(inf)
+        return rows[i], " and ".join(what)
     t = seg["t_s"].to_numpy()
     dt = np.diff(t)
     if (dt <= 0).any():
@@ -255,9 +336,8 @@ def validate_pairs(table: pd.DataFrame, cfg: LoadConfig, report: IngestReport) -
                     "split", file, f"{reason}: pair split there", pair_id, seg["row"].iloc[i]
                 )
         kept.append(seg)
-    if not kept:
-        return pd.DataFrame(columns=list(PAIR_COLUMNS))
-    out = pd.concat(kept, ignore_index=True)
+    # Every pair rejected: an empty table that keeps the column types.
+    out = pd.concat(kept, ignore_index=True) if kept else table.iloc[:0].copy()
     out["dv_mps"] = out["leader_speed_mps"] - out["speed_mps"]
     _fill_forward_accel(out)
     return out[list(PAIR_COLUMNS)]

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.data.config import LoadConfig
-from atd3_sumo.data.table import FORWARD_DIFFERENCE, IngestReport, require_columns, validate_pairs
+from atd3_sumo.data.table import FORWARD_DIFFERENCE, IngestReport, read_source_csv, validate_pairs
 from atd3_sumo.units import MPH_TO_MPS
 
 SOURCE = "us101_atd3_reference"
@@ -32,8 +32,7 @@ def load_us101_reference(
     cfg = cfg or LoadConfig()
     report = report if report is not None else IngestReport()
     path = Path(path)
-    raw = pd.read_csv(path)
-    require_columns(raw.columns, COLUMNS, str(path))
+    raw = read_source_csv(path, COLUMNS, COLUMNS)
     driver = f"{SITE}:{path.parent.name}:{path.stem}"
     length = cfg.default_leader_length_m
     table = pd.DataFrame(
