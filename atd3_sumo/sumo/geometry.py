@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 from atd3_sumo.sumo.scenario import Scenario, ScenarioError
 
@@ -43,10 +44,8 @@ class Corridor:
         lengths = {e.getID(): e.getLanes()[0].getLength() for e in net.getEdges(True)}
         starts, offset = {}, 0.0
         main = list(scenario.mainline)
+        _check_edges(scenario, net)
         for k, eid in enumerate(main):
-            if not net.hasEdge(eid):
-                raise ScenarioError(f"scenario {scenario.name}: main-line edge {eid!r} is not "
-                                    f"in {scenario.net_path.name}")
             starts[eid] = offset
             offset += lengths[eid]
             following = main[k + 1] if k + 1 < len(main) else None
@@ -68,8 +67,44 @@ class Corridor:
         dead_ends = frozenset(
             lane.getID() for e in net.getEdges(False) if e.getID() not in last_edges
             for lane in e.getLanes() if not lane.getOutgoing())
+        _check_chainages(scenario, offset)
         return cls(starts, lengths, offset, dead_ends)
 
     def in_any(self, x_m: float, spans) -> bool:
         """Whether chainage ``x_m`` lies in one of the (start_m, end_m) spans."""
         return any(a.start_m <= x_m < a.end_m for a in spans)
+
+
+def _check_edges(scenario: Scenario, net) -> None:
+    """Main-line and route edges exist in the network, and each route's edges connect."""
+    where = f"scenario {scenario.name} ({scenario.net_path.name})"
+    for eid in scenario.mainline:
+        if not net.hasEdge(eid):
+            raise ScenarioError(f"{where}: main-line edge {eid!r} is not in the network")
+    for rid, spec in scenario.routes.items():
+        edges = list(spec["edges"])
+        for eid in edges:
+            if not net.hasEdge(eid):
+                raise ScenarioError(f"{where}: route {rid!r} has edge {eid!r}, which is not in "
+                                    "the network")
+        pairs = list(pairwise(edges))
+        if spec.get("repeat"):
+            pairs.append((edges[-1], edges[0]))
+        for a, b in pairs:
+            if net.getEdge(b) not in net.getEdge(a).getOutgoing():
+                raise ScenarioError(f"{where}: route {rid!r} goes from edge {a!r} to {b!r}, "
+                                    "which are not connected")
+
+
+def _check_chainages(scenario: Scenario, total_m: float) -> None:
+    """Zones, ad segments and the hotspot lie on the main line (0 .. total_m)."""
+    spans = [(f"zone {z.start_m:g}..{z.end_m:g} m", z.end_m) for z in scenario.zones]
+    spans += [(f"ad segment {a.start_m:g}..{a.end_m:g} m", a.end_m) for a in scenario.ad_segments]
+    if scenario.hotspot is not None:
+        h = scenario.hotspot
+        spans.append((f"hotspot {h.position_m:g}..{h.position_m + h.length_m:g} m",
+                      h.position_m + h.length_m))
+    for what, end_m in spans:
+        if end_m > total_m + 1e-6:
+            raise ScenarioError(f"scenario {scenario.name}: {what} ends beyond the end of the "
+                                f"main line ({total_m:.1f} m)")

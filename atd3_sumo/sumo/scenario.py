@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -169,10 +169,23 @@ class Scenario:
 
 
 def _build(cls, d: dict, where: str):
+    if not isinstance(d, dict):
+        raise ScenarioError(f"{where}: expected an object, got {d!r}")
     names = {f.name for f in fields(cls)}
     unknown = set(d) - names
     if unknown:
         raise ScenarioError(f"{where}: unknown keys {sorted(unknown)} (known: {sorted(names)})")
+    missing = [f.name for f in fields(cls) if f.name not in d and f.default is MISSING
+               and f.default_factory is MISSING]
+    if missing:
+        raise ScenarioError(f"{where}: missing key(s) {missing}")
+    for f in fields(cls):  # annotations are strings (postponed evaluation)
+        value = d.get(f.name)
+        if f.type in ("float", "int") and f.name in d and (
+                isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value) or (f.type == "int" and not isinstance(value, int))):
+            raise ScenarioError(f"{where}: {f.name} must be a finite "
+                                f"{'integer' if f.type == 'int' else 'number'}, got {value!r}")
     try:
         return cls(**d)
     except TypeError as exc:
@@ -229,6 +242,9 @@ def check_scenario(s: Scenario) -> None:
                             "`python networks/build.py`")
     if not s.mainline:
         raise ScenarioError(f"{where}: 'mainline' must list at least one edge")
+    for key in ("routes", "vtypes"):
+        if not isinstance(getattr(s, key), dict):
+            raise ScenarioError(f"{where}: {key!r} must be an object")
     missing = {LEARNED_TYPE, SUMO_TYPE} - set(s.vtypes)
     if missing:
         raise ScenarioError(f"{where}: vtypes must define {sorted(missing)}")
@@ -241,13 +257,26 @@ def check_scenario(s: Scenario) -> None:
         if item.route not in s.routes:
             raise ScenarioError(f"{where}: unknown route {item.route!r}; "
                                 f"routes: {sorted(s.routes)}")
+    if s.duration_s <= 0:
+        raise ScenarioError(f"{where}: duration_s {s.duration_s} must be positive")
+    for f in s.flows:
+        if f.vehs_per_hour <= 0:
+            raise ScenarioError(f"{where}: flow {f.id!r} needs a positive vehs_per_hour")
+    for v in s.initial_vehicles:
+        if v.count < 1 or v.lanes < 1 or v.span_m <= 0:
+            raise ScenarioError(f"{where}: initial vehicles {v} need count and lanes >= 1 "
+                                "and a positive span_m")
     for z in s.zones:
-        if z.length_m <= 0 or z.speed_mps <= 0 or z.approach_decel_mps2 <= 0:
-            raise ScenarioError(f"{where}: zone {z} needs positive length, speed and decel")
+        if z.start_m < 0 or z.length_m <= 0 or z.speed_mps <= 0 or z.approach_decel_mps2 <= 0:
+            raise ScenarioError(f"{where}: zone {z} needs start_m >= 0 and positive length, "
+                                "speed and decel")
     for a in s.ad_segments:
-        if a.length_m <= 0 or a.glances_per_passage < 0 or a.glance_mean_s <= 0 \
-                or a.glance_sd_s < 0:
-            raise ScenarioError(f"{where}: ad segment {a} has a non-positive parameter")
+        if a.start_m < 0 or a.length_m <= 0 or a.glances_per_passage < 0 \
+                or a.glance_mean_s <= 0 or a.glance_sd_s < 0:
+            raise ScenarioError(f"{where}: ad segment {a} needs start_m >= 0, a positive "
+                                "length and glance mean, and non-negative glance counts and sd")
+    if s.hotspot is not None and (s.hotspot.position_m < 0 or s.hotspot.length_m < 0):
+        raise ScenarioError(f"{where}: hotspot {s.hotspot} needs position_m and length_m >= 0")
     if not s.flows and not s.initial_vehicles and not s.replay:
         raise ScenarioError(f"{where}: no demand (flows, initial_vehicles or replay)")
 
