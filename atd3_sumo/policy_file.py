@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -118,10 +119,13 @@ def load_policy(path: str | Path) -> Policy:
     if not path.is_file():
         raise FileNotFoundError(f"policy file {path} does not exist")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about foreign pickles before failing
+            warnings.simplefilter("ignore")
+            payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file
-        raise ValueError(f"{path} is not a readable policy file ({type(exc).__name__}: {exc})") \
-            from exc
+        reason = (str(exc).strip().splitlines() or [""])[0][:160]
+        raise ValueError(f"{path} is not a readable policy file: torch.load failed "
+                         f"({type(exc).__name__}: {reason})") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path} is not an atd3-sumo policy file")
     if payload.get("format_version") != FORMAT_VERSION:
@@ -130,11 +134,30 @@ def load_policy(path: str | Path) -> Policy:
     try:
         spec = ActorSpec(**payload["spec"])
         actor = build_actor(spec)
-        actor.load_state_dict(payload["state_dict"])
         normalizer = ObsNormalizer.from_dict(payload["normalizer"])
         envelope = (None if payload.get("envelope") is None
                     else TrainingEnvelope.from_dict(payload["envelope"]))
-    except (KeyError, TypeError, RuntimeError, ValueError) as exc:
+        state_dict = payload["state_dict"]
+    except KeyError as exc:
+        raise ValueError(f"{path}: incompatible policy contents (no entry {exc})") from exc
+    except (TypeError, RuntimeError, ValueError) as exc:
         raise ValueError(f"{path}: incompatible policy contents ({exc})") from exc
+    _load_weights(actor, spec, state_dict, path)
     return Policy(actor, spec, normalizer, dict(payload.get("metadata", {})),
                   float(payload.get("dt_s", 0.1)), envelope)
+
+
+def _load_weights(actor: torch.nn.Module, spec: ActorSpec, state_dict, path: Path) -> None:
+    """Load the weights; ValueError says how they disagree with the file's architecture."""
+    what = f"a {spec.architecture!r} actor of hidden size {spec.hidden_size}"
+    try:
+        result = actor.load_state_dict(state_dict, strict=False)
+    except RuntimeError as exc:  # a tensor of another shape
+        shape = next((ln.strip() for ln in str(exc).splitlines() if "size mismatch" in ln), exc)
+        raise ValueError(f"{path}: the weights do not fit {what}: {shape}") from exc
+    if result.missing_keys or result.unexpected_keys:
+        raise ValueError(
+            f"{path}: the weights do not fit {what} (the file's architecture and weights "
+            f"disagree): {len(result.missing_keys)} tensor(s) missing, e.g. "
+            f"{result.missing_keys[:1]}, {len(result.unexpected_keys)} unexpected, e.g. "
+            f"{result.unexpected_keys[:1]}")

@@ -19,6 +19,8 @@ COMMAND_MODULES = (
     "atd3_sumo.cli.benchmark_cmd",
     "atd3_sumo.cli.sumo_cmd",
 )
+SUMO_ERRORS = ("TraCIException", "FatalTraCIError")
+"""libsumo's exception types, matched by name so that libsumo is not imported here."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,6 +50,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except RuntimeError as exc:  # the environment (e.g. libsumo missing), not the input
         print(f"atd3-sumo {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except Exception as exc:  # SUMO refusing what the checks before it let through
+        if type(exc).__name__ not in SUMO_ERRORS:
+            raise
+        print(f"atd3-sumo {args.command}: error: SUMO: {_one_line(exc)}", file=sys.stderr)
         return 1
 
 

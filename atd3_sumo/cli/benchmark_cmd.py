@@ -6,6 +6,7 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
+from atd3_sumo.cli import options
 from atd3_sumo.data.paths import default_cache_dir
 from atd3_sumo.data.prepare import load_split
 from atd3_sumo.evaluation.benchmark import METHODS, BenchmarkConfig, run_benchmark
@@ -24,8 +25,9 @@ def register(subparsers) -> None:
     )
     p.add_argument("--models", nargs="+", choices=METHODS, default=list(METHODS),
                    metavar="NAME", help=f"methods to run (default all: {' '.join(METHODS)})")
-    p.add_argument("--seeds", type=int, help="seeds per method (default 3; --quick: 1)")
-    p.add_argument("--first-seed", type=int, default=0,
+    p.add_argument("--seeds", type=options.positive_int,
+                   help="seeds per method (default 3; --quick: 1)")
+    p.add_argument("--first-seed", type=options.seed, default=0,
                    help="first seed (default 0); to spread seeds over several processes")
     p.add_argument("--quick", action="store_true",
                    help="tiny smoke configuration (a few episodes, a few updates)")

@@ -6,6 +6,7 @@ import argparse
 from dataclasses import replace
 from pathlib import Path
 
+from atd3_sumo.cli import options
 from atd3_sumo.data.config import EpisodeConfig, LoadConfig, PrepareConfig, SplitConfig
 from atd3_sumo.data.paths import default_cache_dir, default_source_dir
 from atd3_sumo.data.prepare import format_summary, prepare
@@ -34,19 +35,21 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--episode-steps",
-        type=int,
+        type=options.positive_int,
         default=EpisodeConfig.sim_steps,
         metavar="N",
         help="simulated steps per episode, after the warm-up (default %(default)s)",
     )
     p.add_argument(
         "--warmup-steps",
-        type=int,
+        type=options.positive_int,
         default=EpisodeConfig.warmup_steps,
         metavar="N",
         help="observed warm-up rows per episode (default %(default)s)",
     )
-    p.add_argument("--seed", type=int, default=SplitConfig.seed, help="split seed (default 0)")
+    p.add_argument(
+        "--seed", type=options.seed, default=SplitConfig.seed, help="split seed (default 0)"
+    )
     p.add_argument("--strict", action="store_true", help="stop at the first invalid pair or file")
     p.add_argument("--force", action="store_true", help="rebuild even when the cache matches")
     p.set_defaults(func=_prepare)

@@ -8,12 +8,15 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from atd3_sumo.cli import options
+
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train an ATD3 driver on the prepared training split")
     p.add_argument("--config", type=Path, help="JSON file of TD3Config fields to override")
-    p.add_argument("--seed", type=int, help="random seed (overrides the config)")
-    p.add_argument("--epochs", type=int, help="training epochs (overrides the config)")
+    p.add_argument("--seed", type=options.seed, help="random seed (overrides the config)")
+    p.add_argument("--epochs", type=options.positive_int,
+                   help="training epochs (overrides the config)")
     p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     p.add_argument("--out", type=Path, required=True, help="output directory")
@@ -62,7 +65,11 @@ def _train(args) -> int:
 
     config = TD3Config()
     if args.config:
-        config = TD3Config.from_dict({**config.to_dict(), **json.loads(args.config.read_text())})
+        try:
+            overrides = json.loads(args.config.read_text())
+            config = TD3Config.from_dict({**config.to_dict(), **overrides})
+        except (TypeError, ValueError) as exc:  # not JSON, not an object, a wrong value
+            raise ValueError(f"--config {args.config}: not a TD3 configuration ({exc})") from exc
     if args.seed is not None:
         config = replace(config, seed=args.seed)
     if args.epochs is not None:

@@ -7,17 +7,11 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+from atd3_sumo.cli import options
 from atd3_sumo.sumo.scenario import NETWORKS_DIR
 
 SHIPPED_POLICY = NETWORKS_DIR.parent / "policies" / "atd3_ngsim.pt"
 DEMO_SCENARIO = "highway"
-
-
-def _share(text: str) -> float:
-    value = float(text)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"share {value} is outside [0, 1]")
-    return value
 
 
 def _policy(path: str | None):
@@ -34,10 +28,12 @@ def _policy(path: str | None):
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", help=f"policy file (default: {SHIPPED_POLICY})")
-    p.add_argument("--share", type=_share, help="share of learned drivers (default: the "
+    p.add_argument("--share", type=options.share, help="share of learned drivers (default: the "
                    "scenario's)")
-    p.add_argument("--seed", type=int, default=0, help="SUMO and distraction seed (default 0)")
-    p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    p.add_argument("--seed", type=options.seed, default=0,
+                   help="SUMO and distraction seed (default 0)")
+    p.add_argument("--duration", type=options.positive_float,
+                   help="simulated seconds (default: the scenario's)")
     p.add_argument("--csv", action="store_true", help="traces as CSV instead of Parquet")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -110,13 +106,14 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("demo", help="the shipped policy on the shipped highway scenario")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument("--seed", type=options.seed, default=0, help="seed (default 0)")
     p.set_defaults(func=cmd_demo)
 
     p = subparsers.add_parser("zones", help="compare deceleration-zone placements upstream "
                               "of the scenario's hotspot")
     p.add_argument("scenario", help="scenario with a hotspot and a zone (e.g. highway)")
-    p.add_argument("--offsets", type=float, nargs="+", default=[0.3, 2.0, 5.0, 10.0],
+    p.add_argument("--offsets", type=options.non_negative_float, nargs="+",
+                   default=[0.3, 2.0, 5.0, 10.0],
                    help="zone end before the hotspot, seconds of driving at the zone speed "
                    "(default 0.3 2 5 10; 0.3 is the paper's advice)")
     p.add_argument("--no-reference", action="store_true", help="skip the run without a zone")
