@@ -5,54 +5,35 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 
 
-def _number(text: str, kind: type) -> float | int:
-    try:
-        value = kind(text)
-    except ValueError:
-        what = "an integer" if kind is int else "a number"
-        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
-    if kind is float and not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return value
+def _ranged(kind: type, ok: Callable[[float], bool], must: str, doc: str):
+    """An argparse type: ``kind`` (int, or a finite float) for which ``ok`` holds."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            what = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+        if kind is float and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{value} {must}")
+        return value
+
+    parse.__doc__ = doc
+    return parse
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1 (epochs, steps, seeds to run)."""
-    value = _number(text, int)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} must be at least 1")
-    return value
-
-
-def seed(text: str) -> int:
-    """A random seed: an integer in [0, 2**31 - 1] (what SUMO and numpy both accept)."""
-    value = _number(text, int)
-    if not 0 <= value < 2**31:
-        raise argparse.ArgumentTypeError(f"seed {value} is outside [0, 2147483647]")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """A finite number > 0 (durations, s)."""
-    value = _number(text, float)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{value} must be positive")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    """A finite number >= 0 (offsets, s)."""
-    value = _number(text, float)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} must not be negative")
-    return value
-
-
-def share(text: str) -> float:
-    """A share in [0, 1] (of learned drivers)."""
-    value = _number(text, float)
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"share {value} is outside [0, 1]")
-    return value
+positive_int = _ranged(int, lambda v: v >= 1, "must be at least 1",
+                       "An integer >= 1 (epochs, steps, seeds to run).")
+seed = _ranged(int, lambda v: 0 <= v < 2**31, "is outside [0, 2147483647]",
+               "A random seed: an integer that SUMO and numpy both accept.")
+positive_float = _ranged(float, lambda v: v > 0, "must be positive",
+                         "A finite number > 0 (durations, s).")
+non_negative_float = _ranged(float, lambda v: v >= 0, "must not be negative",
+                             "A finite number >= 0 (offsets, s).")
+share = _ranged(float, lambda v: 0 <= v <= 1, "is outside [0, 1]",
+                "A share in [0, 1] (of learned drivers).")
