@@ -106,6 +106,10 @@ def test_rejections_are_reported_not_hidden(sources, tmp_path):
     (sources / "us101" / "odd.csv").write_text("x,y\n1,2\n")
     (sources / "copy" / "us101").mkdir(parents=True)  # same directory and file names
     shutil.copy(sources / "us101" / "train2.csv", sources / "copy" / "us101" / "train2.csv")
+    # the same recording under another folder name would be a second driver (its id names
+    # the folder), free to land in train and test: its SHA-256 gives it away
+    (sources / "elsewhere").mkdir()
+    shutil.copy(sources / "us101" / "train2.csv", sources / "elsewhere" / "train2.csv")
     flipped = sources / "i80" / "i80_1600-1615_f77_l78_t0.csv"
     frame = pd.read_csv(sample_files.write_reconstructed(flipped))
     frame.assign(dv=-frame.dv).to_csv(flipped, index=False)
@@ -116,14 +120,37 @@ def test_rejections_are_reported_not_hidden(sources, tmp_path):
     rejected = {
         Path(i.file).relative_to(sources).as_posix(): i for i in report.of_kind("rejected_file")
     }
-    # Files load in sorted order, so the copy comes first and the second one is refused.
-    assert sorted(rejected) == ["i80/i80_1600-1615_f77_l78_t0.csv", "us101/train2.csv"]
-    assert "already loaded from" in rejected["us101/train2.csv"].message
+    # Files load in sorted order, so the copy comes first and the later ones are refused.
+    assert sorted(rejected) == [
+        "elsewhere/train2.csv", "i80/i80_1600-1615_f77_l78_t0.csv", "us101/train2.csv"
+    ]
+    for copy in ("elsewhere/train2.csv", "us101/train2.csv"):
+        message = rejected[copy].message
+        assert "same contents (SHA-256" in message and "only the first copy is kept" in message
+        assert str(sources / "copy" / "us101" / "train2.csv") in message
     summary = format_summary(prepared)
     assert "rejected pairs: 1" in summary and "missing value (NaN)" in summary
-    assert "rejected files: 2" in summary and "dv is not v_follower - v_leader" in summary
+    assert "rejected files: 3" in summary and "dv is not v_follower - v_leader" in summary
+    assert summary.count("only the first copy is kept") == 2
     assert "skipped files: 1" in summary
     assert sum(len(prepared.split(n)) for n in ("train", "validation", "test")) == 10
+
+
+def test_no_episode_at_all_fails_and_keeps_the_cache(sources, tmp_path):
+    cache = tmp_path / "cache"
+    prepare([sources], cache)
+    before = files_of(cache)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    frame = pd.read_csv(sources / "us101" / "train1.csv").astype({"b": object})
+    frame.loc[3, "b"] = "fast"
+    frame.to_csv(bad / "train1.csv", index=False)
+    message = r"no 410-row episode in .*train1.csv, row 4, column 'b': 'fast' is not a number"
+    with pytest.raises(DataValidationError, match=message):
+        prepare([bad], cache)
+    with pytest.raises(DataValidationError, match=message):
+        load_episodes([bad])
+    assert files_of(cache) == before
 
 
 def test_load_split_without_cache_says_what_to_run(tmp_path):

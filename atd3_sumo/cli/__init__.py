@@ -43,18 +43,19 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    command = " ".join(filter(None, (args.command, getattr(args, "data_command", None))))
     try:
         return int(args.func(args) or 0)
     except (ValueError, OSError) as exc:  # bad input: a value, a file, a path
-        print(f"atd3-sumo {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"atd3-sumo {command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except RuntimeError as exc:  # the environment (e.g. libsumo missing), not the input
-        print(f"atd3-sumo {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"atd3-sumo {command}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
     except Exception as exc:  # SUMO refusing what the checks before it let through
         if type(exc).__name__ not in SUMO_ERRORS:
             raise
-        print(f"atd3-sumo {args.command}: error: SUMO: {_one_line(exc)}", file=sys.stderr)
+        print(f"atd3-sumo {command}: error: SUMO: {_one_line(exc)}", file=sys.stderr)
         return 1
 
 

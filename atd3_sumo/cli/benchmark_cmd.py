@@ -8,8 +8,6 @@ from pathlib import Path
 
 from atd3_sumo.cli import options
 from atd3_sumo.data.paths import default_cache_dir
-from atd3_sumo.data.prepare import load_split
-from atd3_sumo.evaluation.benchmark import METHODS, BenchmarkConfig, run_benchmark
 
 
 def register(subparsers) -> None:
@@ -23,8 +21,11 @@ def register(subparsers) -> None:
         "on the test drivers. Results of finished (method, seed) runs under --out are reused "
         "when their configuration and data are unchanged.",
     )
-    p.add_argument("--models", nargs="+", choices=METHODS, default=list(METHODS),
-                   metavar="NAME", help=f"methods to run (default all: {' '.join(METHODS)})")
+    # the method names are checked in _benchmark: importing them here would load torch and
+    # the trainers for every command
+    p.add_argument("--models", nargs="+", metavar="NAME",
+                   help="methods to run (default all ten of Table 1; an unknown name lists "
+                   "them)")
     p.add_argument("--seeds", type=options.positive_int,
                    help="seeds per method (default 3; --quick: 1)")
     p.add_argument("--first-seed", type=options.seed, default=0,
@@ -39,8 +40,15 @@ def register(subparsers) -> None:
 
 
 def _benchmark(args: argparse.Namespace) -> int:
+    from atd3_sumo.data.prepare import load_split
+    from atd3_sumo.evaluation.benchmark import METHODS, BenchmarkConfig, run_benchmark
+
+    models = args.models or list(METHODS)
+    unknown = [m for m in models if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
     config = BenchmarkConfig.quick() if args.quick else BenchmarkConfig()
-    config = replace(config, methods=tuple(m for m in METHODS if m in args.models),
+    config = replace(config, methods=tuple(m for m in METHODS if m in models),
                      seeds=args.seeds or config.seeds, first_seed=args.first_seed)
     train, validation, test = (load_split(s, args.data_dir)
                                for s in ("train", "validation", "test"))

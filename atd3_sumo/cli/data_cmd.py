@@ -9,7 +9,6 @@ from pathlib import Path
 from atd3_sumo.cli import options
 from atd3_sumo.data.config import EpisodeConfig, LoadConfig, PrepareConfig, SplitConfig
 from atd3_sumo.data.paths import default_cache_dir, default_source_dir
-from atd3_sumo.data.prepare import format_summary, prepare
 
 
 def register(subparsers) -> None:
@@ -57,6 +56,8 @@ def register(subparsers) -> None:
 
 
 def _prepare(args: argparse.Namespace) -> int:
+    from atd3_sumo.data.prepare import format_summary, prepare
+
     config = PrepareConfig(
         load=replace(LoadConfig(), on_invalid="raise" if args.strict else "reject"),
         episodes=EpisodeConfig(warmup_steps=args.warmup_steps, sim_steps=args.episode_steps),

@@ -120,7 +120,8 @@ def prepare(
     :func:`default_source_dir`); ``out``: the cache directory (default
     :func:`default_cache_dir`). With ``config.load.on_invalid='reject'`` invalid pairs and
     files are left out and listed in the report; with 'raise' the first one stops the build.
-    Raises FileNotFoundError when no NGSIM file is found.
+    Raises FileNotFoundError when no NGSIM file is found, and DataValidationError (the
+    cache left as it was) when not one episode could be cut.
     """
     config = config or PrepareConfig()
     sources = [Path(s) for s in (sources or [default_source_dir()])]
@@ -133,8 +134,10 @@ def prepare(
     reason = "forced rebuild" if force else _cache_miss_reason(old, entries, config)
 
     report = IngestReport()
-    table = _load_files(files, config.load, report, progress)
-    episodes = cut_episodes(table, config.episodes, report)
+    table = _load_files(files, config.load, report, progress,
+                        {e["path"]: e["sha256"] for e in entries})
+    episodes = _require_episodes(cut_episodes(table, config.episodes, report), table, report,
+                                 sources, config)
     splits = split_by_driver(episodes, config.split)
     manifest = {
         "format": CACHE_FORMAT,
@@ -150,17 +153,29 @@ def prepare(
 
 
 def _load_files(
-    files: list[SourceFile], cfg: LoadConfig, report: IngestReport, progress: bool
+    files: list[SourceFile],
+    cfg: LoadConfig,
+    report: IngestReport,
+    progress: bool,
+    sha256: dict[str, str],
 ) -> pd.DataFrame:
     """Canonical pair table of every loadable file; unknown layouts are skipped, invalid
-    files rejected (or raised, with ``cfg.on_invalid='raise'``), all of it reported."""
+    files rejected (or raised, with ``cfg.on_invalid='raise'``), a file whose SHA-256
+    (``sha256``: path -> digest) repeats an earlier file's rejected, all of it reported."""
     tables = []
     for f in files:
         if f.layout is None:
             report.add("skipped_file", str(f.path), "unknown layout (first line not recognised)")
     loadable = [f for f in files if f.layout in LOADERS]
     owner: dict[str, Path] = {}  # pair id -> file: a copy of a file would count twice
+    first_copy: dict[str, Path] = {}  # SHA-256 -> file: the same recording under two names
     for f in tqdm(loadable, desc="NGSIM files", unit="file", disable=not progress):
+        digest = sha256[str(f.path)]
+        if digest in first_copy:
+            report.add("rejected_file", str(f.path), f"same contents (SHA-256 {digest[:12]}...) "
+                       f"as {first_copy[digest]}: only the first copy is kept")
+            continue
+        first_copy[digest] = f.path
         try:
             table = LOADERS[f.layout](f.path, cfg, report)
             clash = next((p for p in table["pair_id"].unique() if p in owner), None)
@@ -191,17 +206,25 @@ def load_episodes(
     config = config or PrepareConfig()
     report = report if report is not None else IngestReport()
     files = _discover([Path(s) for s in sources])
-    table = _load_files(files, config.load, report, False)
-    episodes = cut_episodes(table, config.episodes, report)
-    if not len(episodes):
-        rejected = report.of_kind("rejected_file") + report.of_kind("rejected_pair")
-        longest = int(table.groupby("pair_id").size().max()) if len(table) else 0
-        why = "; ".join(i.describe() for i in rejected[:3]) + "; ..." * (len(rejected) > 3)
-        raise DataValidationError(
-            f"no {config.episodes.rows}-row episode in {[str(s) for s in sources]}: "
-            + (f"rejected {why}" if rejected else f"the longest valid segment has {longest} rows")
-        )
-    return episodes
+    entries, _ = _fingerprint(files, config)
+    table = _load_files(files, config.load, report, False,
+                        {e["path"]: e["sha256"] for e in entries})
+    return _require_episodes(cut_episodes(table, config.episodes, report), table, report,
+                             sources, config)
+
+
+def _require_episodes(episodes: EpisodeSet, table: pd.DataFrame, report: IngestReport,
+                      sources, config: PrepareConfig) -> EpisodeSet:
+    """The episodes, or DataValidationError saying why there is not one."""
+    if len(episodes):
+        return episodes
+    rejected = report.of_kind("rejected_file") + report.of_kind("rejected_pair")
+    longest = int(table.groupby("pair_id").size().max()) if len(table) else 0
+    why = "; ".join(i.describe() for i in rejected[:3]) + "; ..." * (len(rejected) > 3)
+    raise DataValidationError(
+        f"no {config.episodes.rows}-row episode in {[str(s) for s in sources]}: "
+        + (f"rejected {why}" if rejected else f"the longest valid segment has {longest} rows")
+    )
 
 
 def _discover(sources: list[Path]) -> list[SourceFile]:
@@ -334,7 +357,11 @@ def format_summary(prepared: PreparedData) -> str:
     ):
         issues = report.of_kind(kind)
         lines.append(f"  {title}: {len(issues) or 'none'}")
-        lines += [f"    {i.file}{f' [{i.pair_id}]' * bool(i.pair_id)}: {i.message}" for i in issues]
+        lines += [
+            f"    {i.file * (i.file not in i.message)}{f' [{i.pair_id}]' * bool(i.pair_id)}"
+            f"{': ' * (i.file not in i.message)}{i.message}"
+            for i in issues
+        ]
     short = [f"{src} {c['short_segments']}" for src, c in m["by_source"].items()]
     lines.append(f"  segments too short for one {rows}-row episode: {', '.join(short) or 'none'}")
     notes: dict[str, list[str]] = defaultdict(list)
