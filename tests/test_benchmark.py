@@ -51,7 +51,7 @@ def test_missing_cache_without_sources_is_a_clear_error(tmp_path, capsys, monkey
     # the cache is prepared on first use; with no NGSIM sources that fails, and says why
     monkeypatch.setenv("ATD3_NGSIM_DIR", str(tmp_path / "no-ngsim-here"))
     assert main(["benchmark", "--quick", "--data-dir", str(tmp_path / "cache"), "--out",
-                 str(tmp_path / "o")]) == 1
+                 str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "no-ngsim-here" in err and "does not exist" in err
 

@@ -117,5 +117,5 @@ def test_evaluate_prepares_the_cache_on_first_use_and_scores_short_events(tmp_pa
 
 
 def test_missing_policy_is_a_clear_error(tmp_path, capsys):
-    assert main(["evaluate", str(tmp_path / "nope.pt")]) == 1
+    assert main(["evaluate", str(tmp_path / "nope.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err

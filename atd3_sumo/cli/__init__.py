@@ -19,6 +19,8 @@ COMMAND_MODULES = (
     "atd3_sumo.cli.benchmark_cmd",
     "atd3_sumo.cli.sumo_cmd",
 )
+SUMO_ERRORS = ("TraCIException", "FatalTraCIError")
+"""libsumo's exception types, matched by name so that libsumo is not imported here."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,11 +43,26 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    command = " ".join(filter(None, (args.command, getattr(args, "data_command", None))))
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
-        print(f"atd3-sumo {args.command}: error: {exc}", file=sys.stderr)
+    except (ValueError, OSError) as exc:  # bad input: a value, a file, a path
+        print(f"atd3-sumo {command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # the environment (e.g. libsumo missing), not the input
+        print(f"atd3-sumo {command}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
+    except Exception as exc:  # SUMO refusing what the checks before it let through
+        if type(exc).__name__ not in SUMO_ERRORS:
+            raise
+        print(f"atd3-sumo {command}: error: SUMO: {_one_line(exc)}", file=sys.stderr)
+        return 1
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message on one line (OSError without a message: its type and file)."""
+    text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
+
+from atd3_sumo.cli import options
 
 TRAINERS = ("closed-loop", "closed-loop+td3", "td3")
 """closed-loop: the shipped recipe (the ATD3 actor trained on full-horizon closed-loop
@@ -22,8 +25,9 @@ def register(sub) -> None:
                    help="JSON file of config fields to override (ClosedLoopConfig for "
                         "closed-loop, TD3Config for td3; for closed-loop+td3 "
                         '{"closed_loop": {...}, "td3": {...}})')
-    p.add_argument("--seed", type=int, help="random seed (overrides the config)")
-    p.add_argument("--epochs", type=int, help="TD3 epochs (overrides the config)")
+    p.add_argument("--seed", type=options.seed, help="random seed (overrides the config)")
+    p.add_argument("--epochs", type=options.positive_int,
+                   help="TD3 epochs (overrides the config)")
     p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache; "
                                               "prepared on first use)")
     p.add_argument("--resume", action="store_true", help="continue from OUT's checkpoint")
@@ -49,7 +53,7 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
                         "of the prepared split; repeat for several")
     p.add_argument("--split", default="test", choices=("train", "validation", "test"),
                    help="prepared split to use without --data (default test)")
-    p.add_argument("--episode-steps", type=int, default=400, metavar="N",
+    p.add_argument("--episode-steps", type=options.positive_int, default=400, metavar="N",
                    help="simulated steps per episode after the 10 observed warm-up rows "
                         "(default 400 = the paper's 40 s); shorter events are windows of "
                         "10 + N rows")
@@ -71,17 +75,20 @@ def load_prepared(name: str, cache: Path | None):
 
 
 def _episodes(args):
+    """The episodes to score; files or pairs of --data left out are said on stderr."""
     from atd3_sumo.data.config import EpisodeConfig, PrepareConfig
     from atd3_sumo.data.episodes import rewindow
     from atd3_sumo.data.prepare import load_episodes
+    from atd3_sumo.data.table import IngestReport
 
-    if args.episode_steps < 1:
-        raise ValueError(f"--episode-steps must be at least 1, not {args.episode_steps}")
-    if args.data:
-        return load_episodes(args.data, PrepareConfig(
-            episodes=EpisodeConfig(sim_steps=args.episode_steps)))
-    episodes = load_prepared(args.split, args.cache)
-    return rewindow(episodes, EpisodeConfig(sim_steps=args.episode_steps))
+    episode = EpisodeConfig(sim_steps=args.episode_steps)
+    if not args.data:
+        return rewindow(load_prepared(args.split, args.cache), episode)
+    report = IngestReport()
+    episodes = load_episodes(args.data, PrepareConfig(episodes=episode), report=report)
+    for i in report.of_kind("rejected_file") + report.of_kind("rejected_pair"):
+        print(f"atd3-sumo {args.command}: left out {i.describe()}", file=sys.stderr)
+    return episodes
 
 
 def _train(args) -> int:
@@ -93,7 +100,12 @@ def _train(args) -> int:
     )
     from atd3_sumo.training.td3 import TD3Config, train_td3, write_history
 
-    overrides = json.loads(args.config.read_text()) if args.config else {}
+    try:
+        overrides = json.loads(args.config.read_text()) if args.config else {}
+        if not isinstance(overrides, dict):
+            raise TypeError("the file holds no JSON object")
+    except (TypeError, ValueError) as exc:  # not JSON, not an object
+        raise ValueError(f"--config {args.config}: not a configuration ({exc})") from exc
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
     args.out.mkdir(parents=True, exist_ok=True)

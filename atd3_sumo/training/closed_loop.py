@@ -114,10 +114,13 @@ class ClosedLoopConfig:
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise ValueError(f"unknown closed-loop config keys: {sorted(unknown)}")
-        actor = ActorSpec(**d.pop("actor", {}))
-        loss = RolloutLoss(**d.pop("loss", {}))
-        phases = tuple((int(s), int(u)) for s, u in d.pop("phases", cls.phases))
-        return cls(actor=actor, loss=loss, phases=phases, **d)
+        try:
+            actor = ActorSpec(**d.pop("actor", {}))
+            loss = RolloutLoss(**d.pop("loss", {}))
+            phases = tuple((int(s), int(u)) for s, u in d.pop("phases", cls.phases))
+            return cls(actor=actor, loss=loss, phases=phases, **d)
+        except TypeError as exc:  # a wrong type or shape of a value
+            raise ValueError(f"not a closed-loop configuration: {exc}") from exc
 
 
 @dataclass(frozen=True)
