@@ -1,7 +1,7 @@
 """Speed of learned control in SUMO: vehicle-steps per second with N learned drivers,
 against the same scenario driven entirely by SUMO's own IDM, in the same process.
 
-The highway scenario's flows are replaced by N vehicles standing in its three main-line
+The highway scenario's flows are replaced by N vehicles standing in its two main-line
 lanes at t = 0 (so N is known); every run writes the usual outputs (FCD, SSM, traces).
 Not a test: timings depend on the machine.
 
@@ -50,7 +50,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.counts:
             scenario = replace(base, flows=(), zones=(), ad_segments=(), initial_vehicles=(
-                PlacedVehicles(route="main", count=n, span_m=1900.0, lanes=3,
+                PlacedVehicles(route="main", count=n, span_m=1700.0, lanes=2,
                                depart_speed="0"),))
             learned, s = vehicle_steps_per_s(scenario, policy, 1.0, args.duration,
                                              Path(tmp) / f"l{n}")

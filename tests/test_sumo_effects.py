@@ -23,7 +23,7 @@ from atd3_sumo.sumo.scenario import AdSegment, DecelerationZone, load_scenario
 
 pytestmark = pytest.mark.sumo
 
-ZONE = DecelerationZone(start_m=350.0, length_m=250.0, speed_mps=15.0)
+ZONE = DecelerationZone(start_m=350.0, length_m=250.0, speed_mps=6.0)
 
 
 def _zone_speeds(out):
@@ -46,7 +46,7 @@ def test_deceleration_zone_slows_both_kinds(policy, tmp_path):
     nl, ns = _zone_speeds(tmp_path / "n")
     assert len(zl) > 50 and len(zs) > 50 and len(nl) > 50 and len(ns) > 50
     assert zl.max() <= ZONE.speed_mps + 0.5 and zs.max() <= ZONE.speed_mps + 0.5
-    assert nl.mean() > ZONE.speed_mps + 5 and ns.mean() > ZONE.speed_mps + 5
+    assert nl.mean() > ZONE.speed_mps + 3 and ns.mean() > ZONE.speed_mps + 3
     assert with_zone["interventions"].get("zone_limit", 0) > 0
 
 

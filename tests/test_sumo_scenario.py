@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import xml.etree.ElementTree as ET
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from atd3_sumo.sumo.scenario import (
     DecelerationZone,
     ScenarioError,
     load_scenario,
+    write_demand,
     zone_speed_limit_mps,
 )
 
@@ -30,14 +33,51 @@ def test_shipped_scenarios_load(name):
     assert Corridor.of(s).total_m > 0
 
 
-def test_highway_is_first_class_data():
+def test_highway_is_first_class_data(policy):
     s = load_scenario("highway")
     corridor = Corridor.of(s)
     assert s.hotspot.kind == "merge"
     assert corridor.dead_end_lanes == {"B_C_0"}  # the acceleration lane
+    # the hotspot is the merge: it spans the acceleration lane B_C
+    assert s.hotspot.position_m == pytest.approx(corridor.edge_start_m["B_C"], abs=0.5)
+    assert s.hotspot.length_m == pytest.approx(corridor.edge_length_m["B_C"], abs=0.5)
     # the zone ends 0.3 s of driving at zone speed before the hotspot (the paper's advice)
     z = s.zones[0]
     assert s.hotspot.position_m - z.end_m == pytest.approx(0.3 * z.speed_mps, abs=0.01)
+    # ... and every placement of the zone study (up to 10 s before it) stays clear of the ad
+    assert z.end_m - 10 * z.speed_mps - z.length_m > s.ad_segments[0].end_m
+    # NGSIM's regime: no lane lets a learned driver (who keeps to the limit) leave the
+    # speed range it was trained on, and the zone speed lies inside it too
+    import sumolib
+
+    net = sumolib.net.readNet(str(s.net_path))
+    top = policy.envelope.high[0]
+    assert max(lane.getSpeed() for e in net.getEdges() for lane in e.getLanes()) <= top
+    assert policy.envelope.low[0] < z.speed_mps < top
+
+
+def _flow_rates(path):
+    return {f.get("id"): float(f.get("vehsPerHour"))
+            for f in ET.parse(path).getroot().iter("flow")}
+
+
+def test_demand_scale_scales_every_flow(tmp_path):
+    s = load_scenario("highway")
+    assert s.demand_scale == 1.0
+    base = _flow_rates(write_demand(s, 0.2, tmp_path / "a.rou.xml", 60.0))
+    assert base == {f.id: f.vehs_per_hour for f in s.flows}
+    scaled = _flow_rates(write_demand(replace(s, demand_scale=1.2), 0.2, tmp_path / "b.rou.xml",
+                                      60.0))
+    assert scaled == {k: pytest.approx(1.2 * v) for k, v in base.items()}
+    ring = load_scenario("ring")  # placed vehicles are a count, not a flow: unscaled
+    lengths = Corridor.of(ring).edge_length_m
+    placed = [ET.parse(write_demand(replace(ring, demand_scale=k), 1.0, tmp_path / f"r{k}.xml",
+                                    60.0, lengths)).getroot().findall("vehicle")
+              for k in (1.0, 2.0)]
+    assert len(placed[0]) == len(placed[1]) == ring.initial_vehicles[0].count
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ScenarioError, match="demand_scale"):
+            replace(s, demand_scale=bad)
 
 
 def _copy(tmp_path, edit):
@@ -56,6 +96,7 @@ def _copy(tmp_path, edit):
     (lambda r: r["flows"][0].update(route="nowhere"), "unknown route"),
     (lambda r: r.update(network="missing.net.xml"), "build it"),
     (lambda r: r["ad_segments"][0].update(glance_rate=2), "unknown keys"),
+    (lambda r: r.update(demand_scale=0), "demand_scale"),
 ])
 def test_bad_scenarios_are_refused(tmp_path, edit, message):
     with pytest.raises(ScenarioError, match=message):

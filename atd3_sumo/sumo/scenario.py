@@ -157,6 +157,15 @@ class Scenario:
     replay: dict = field(default_factory=dict)
     """NGSIM replay scenarios only: {'episode_csv': path relative to ``directory``,
     'episode_index': k}."""
+    demand_scale: float = 1.0
+    """Factor on every flow's rate (1.2 = 20 % more vehicles per hour); placed vehicles
+    are not scaled."""
+
+    def __post_init__(self):
+        if not (isinstance(self.demand_scale, (int, float)) and self.demand_scale > 0
+                and math.isfinite(self.demand_scale)):
+            raise ScenarioError(f"scenario {self.name!r}: demand_scale {self.demand_scale!r} "
+                                "must be a positive number")
 
     @property
     def net_path(self) -> Path:
@@ -258,14 +267,17 @@ def _attrs(d: dict) -> str:
 
 def write_demand(scenario: Scenario, share: float, path: Path, duration_s: float,
                  route_edge_lengths_m=None) -> Path:
-    """Write vTypes, the learned/SUMO mix, routes and demand to a SUMO route file.
+    """Write vTypes, the learned/SUMO mix, routes and demand (flows scaled by the
+    scenario's ``demand_scale``) to a SUMO route file.
 
     ``route_edge_lengths_m``: edge id -> length, needed to place ``initial_vehicles``.
     """
     if not 0.0 <= share <= 1.0:
         raise ValueError(f"learned share {share} is outside [0, 1]")
+    scale = scenario.demand_scale
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
-             f"<!-- written by atd3_sumo for scenario {scenario.name}, learned share {share} -->",
+             f"<!-- written by atd3_sumo for scenario {scenario.name}, learned share {share}, "
+             f"demand scale {scale!r} -->",
              "<routes>"]
     lines.append(f'    <vType id="{LEARNED_TYPE}" {_attrs(scenario.vtypes[LEARNED_TYPE])}/>')
     # SUMO drivers get a driverstate device where ads can distract them (awareness 1, so no
@@ -284,7 +296,7 @@ def write_demand(scenario: Scenario, share: float, path: Path, duration_s: float
         lines += [f"    {v}" for v in _placed(group, k, scenario, route_edge_lengths_m)]
     for f in scenario.flows:
         lines.append(f'    <flow id="{f.id}" type="{MIXED_TYPE}" route="{f.route}" begin="0" '
-                     f'end="{duration_s}" vehsPerHour="{f.vehs_per_hour}" '
+                     f'end="{duration_s}" vehsPerHour="{round(f.vehs_per_hour * scale, 6)!r}" '
                      f'departLane="{f.depart_lane}" departSpeed="{f.depart_speed}"/>')
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")

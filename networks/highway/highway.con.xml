@@ -5,8 +5,6 @@
     <connection from="R_B" to="B_C" fromLane="0" toLane="0"/>
     <connection from="A_B" to="B_C" fromLane="0" toLane="1"/>
     <connection from="A_B" to="B_C" fromLane="1" toLane="2"/>
-    <connection from="A_B" to="B_C" fromLane="2" toLane="3"/>
     <connection from="B_C" to="C_D" fromLane="1" toLane="0"/>
     <connection from="B_C" to="C_D" fromLane="2" toLane="1"/>
-    <connection from="B_C" to="C_D" fromLane="3" toLane="2"/>
 </connections>
