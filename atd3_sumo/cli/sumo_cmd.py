@@ -49,13 +49,27 @@ def _run_config(args):
                      progress=not args.no_progress)
 
 
-def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None) -> dict:
-    """Run a scenario (a replay scenario with its recorded leader) and return its summary."""
+def _demand_scale(text: str) -> float:
+    value = float(text)
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"demand scale {value} must be a positive number")
+    return value
+
+
+def _add_demand_scale(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--demand-scale", type=_demand_scale, default=1.0,
+                   help="factor on every flow of the scenario (default 1.0)")
+
+
+def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None,
+            demand_scale: float = 1.0) -> dict:
+    """Run a scenario (a replay scenario with its recorded leader), its flows scaled by
+    ``demand_scale``, and return its summary."""
     from atd3_sumo.sumo.replay import ReplayHook, load_replay_episode
     from atd3_sumo.sumo.runner import run_scenario
     from atd3_sumo.sumo.scenario import load_scenario
 
-    scenario = load_scenario(scenario_name)
+    scenario = replace(load_scenario(scenario_name), demand_scale=demand_scale)
     hook = None
     if scenario.replay:
         hook = ReplayHook(scenario, load_replay_episode(scenario, episode), policy.history_steps)
@@ -73,7 +87,7 @@ def _print(summary: dict, out: Path) -> None:
 
 def cmd_run(args) -> int:
     summary = run_one(args.scenario, _policy(args.policy), Path(args.out), _run_config(args),
-                      args.episode)
+                      args.episode, args.demand_scale)
     _print(summary, Path(args.out))
     return 0
 
@@ -81,7 +95,8 @@ def cmd_run(args) -> int:
 def cmd_demo(args) -> int:
     from atd3_sumo.sumo.runner import RunConfig
 
-    summary = run_one(DEMO_SCENARIO, _policy(None), Path(args.out), RunConfig(seed=args.seed))
+    summary = run_one(DEMO_SCENARIO, _policy(None), Path(args.out), RunConfig(seed=args.seed),
+                      demand_scale=args.demand_scale)
     _print(summary, Path(args.out))
     return 0
 
@@ -105,12 +120,14 @@ def register(subparsers) -> None:
                    "scenario folder / scenario.json")
     p.add_argument("--out", required=True, help="output folder (replaced when the run is done)")
     p.add_argument("--episode", help="replay scenarios: NGSIM pair file to replay")
+    _add_demand_scale(p)
     _common(p)
     p.set_defaults(func=cmd_run)
 
     p = subparsers.add_parser("demo", help="the shipped policy on the shipped highway scenario")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    _add_demand_scale(p)
     p.set_defaults(func=cmd_demo)
 
     p = subparsers.add_parser("zones", help="compare deceleration-zone placements upstream "
