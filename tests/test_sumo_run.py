@@ -11,6 +11,7 @@ from atd3_sumo.cli import main
 from atd3_sumo.sumo.outputs import trace_columns
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import load_scenario
+from benchmarks.envelope_share import envelope_share, read_trace
 
 pytestmark = pytest.mark.sumo
 
@@ -36,6 +37,29 @@ def test_outputs_and_summary(highway_run):
     assert summary["real_time_factor"] > 0
     assert summary["learned_control_steps"] > 0
     assert summary["collisions"] == 0
+
+
+def test_learned_drivers_stay_inside_their_training_envelope(highway_run, policy):
+    """The highway is NGSIM's congested regime: >= 90 % of learned decisions inside."""
+    out, summary = highway_run
+    share = envelope_share(read_trace(out), policy.envelope)
+    assert share["decisions"] > 1000
+    assert share["inside_share"] >= 0.9
+    assert summary["collisions_involving_learned"] == 0
+
+
+def test_cli_demand_scale_scales_the_inserted_vehicles(highway_run, policy_path, tmp_path):
+    out, _ = highway_run
+    half = tmp_path / "half"
+    assert main(["run", "highway", "--policy", str(policy_path), "--duration", "30",
+                 "--demand-scale", "0.5", "--no-progress", "--out", str(half)]) == 0
+    fcd = pd.read_parquet(out / "fcd.parquet", columns=["timestep_time", "vehicle_id"])
+    full = fcd.loc[fcd["timestep_time"] < 30.0, "vehicle_id"].nunique()
+    assert json.loads((half / "summary.json").read_text())["vehicles"] / full == \
+        pytest.approx(0.5, abs=0.08)
+    with pytest.raises(SystemExit):
+        main(["run", "highway", "--demand-scale", "0", "--out", str(tmp_path / "bad")])
+    assert not (tmp_path / "bad").exists()
 
 
 def test_trace_schema_and_no_vehicle_dropped(highway_run):
@@ -88,8 +112,9 @@ def test_zone_placement_report(policy, tmp_path):
 
     cfg = PlacementConfig(offsets_s=(0.3, 5.0),
                           run=RunConfig(seed=1, duration_s=15.0, progress=False))
-    table = placement_study(load_scenario("highway"), policy, tmp_path / "z", cfg)
+    highway = load_scenario("highway")
+    table = placement_study(highway, policy, tmp_path / "z", cfg)
     assert list(table["placement"]) == ["no_zone", "offset_0.3s", "offset_5s"]
-    assert table.loc[1, "offset_m"] == pytest.approx(0.3 * 22.22, abs=0.01)
+    assert table.loc[1, "offset_m"] == pytest.approx(0.3 * highway.zones[0].speed_mps, abs=0.01)
     for name in ("placement.csv", "placement.md", "placement.png"):
         assert (tmp_path / "z" / name).is_file()
