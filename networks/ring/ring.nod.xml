@@ -1,6 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- Single-lane ring of circumference about 270 m (radius 41.4 m), two half-circle edges. -->
+<!-- Single-lane ring of 230 m (Sugiyama et al. 2008: 22 vehicles on 230 m), radius 35.04 m,
+     two half-circle edges. -->
 <nodes>
-    <node id="E" x="41.4" y="0" type="priority"/>
-    <node id="W" x="-41.4" y="0" type="priority"/>
+    <node id="E" x="35.038" y="0" type="priority"/>
+    <node id="W" x="-35.038" y="0" type="priority"/>
 </nodes>
