@@ -55,13 +55,20 @@ def _run_config(args):
                      controller=ControllerConfig(envelope=args.envelope))
 
 
-def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None) -> dict:
-    """Run a scenario (a replay scenario with its recorded leader) and return its summary."""
+def _add_demand_scale(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--demand-scale", type=options.positive_float, default=1.0,
+                   help="factor on every flow of the scenario (default 1.0)")
+
+
+def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None,
+            demand_scale: float = 1.0) -> dict:
+    """Run a scenario (a replay scenario with its recorded leader), its flows scaled by
+    ``demand_scale``, and return its summary."""
     from atd3_sumo.sumo.replay import ReplayHook, load_replay_episode
     from atd3_sumo.sumo.runner import run_scenario
     from atd3_sumo.sumo.scenario import load_scenario
 
-    scenario = load_scenario(scenario_name)
+    scenario = replace(load_scenario(scenario_name), demand_scale=demand_scale)
     hook = None
     if scenario.replay:
         hook = ReplayHook(scenario, load_replay_episode(scenario, episode), policy.history_steps)
@@ -85,7 +92,7 @@ def _print(summary: dict, out: Path) -> int:
 
 def cmd_run(args) -> int:
     summary = run_one(args.scenario, _policy(args.policy), Path(args.out), _run_config(args),
-                      args.episode)
+                      args.episode, args.demand_scale)
     return _print(summary, Path(args.out))
 
 
@@ -94,7 +101,8 @@ def cmd_demo(args) -> int:
     from atd3_sumo.sumo.runner import RunConfig
 
     cfg = RunConfig(seed=args.seed, controller=ControllerConfig(envelope=args.envelope))
-    return _print(run_one(DEMO_SCENARIO, _policy(None), Path(args.out), cfg), Path(args.out))
+    return _print(run_one(DEMO_SCENARIO, _policy(None), Path(args.out), cfg,
+                          demand_scale=args.demand_scale), Path(args.out))
 
 
 def cmd_zones(args) -> int:
@@ -116,6 +124,7 @@ def register(subparsers) -> None:
                    "scenario folder / scenario.json")
     p.add_argument("--out", required=True, help="output folder (replaced when the run is done)")
     p.add_argument("--episode", help="replay scenarios: NGSIM pair file to replay")
+    _add_demand_scale(p)
     _common(p)
     p.set_defaults(func=cmd_run)
 
@@ -123,6 +132,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--seed", type=options.seed, default=0, help="seed (default 0)")
     _envelope_option(p)
+    _add_demand_scale(p)
     p.set_defaults(func=cmd_demo)
 
     p = subparsers.add_parser("zones", help="compare deceleration-zone placements upstream "
