@@ -157,6 +157,8 @@ class Scenario:
     replay: dict = field(default_factory=dict)
     """NGSIM replay scenarios only: {'episode_csv': path relative to ``directory``,
     'episode_index': k}."""
+    demand_scale: float = 1.0
+    """Factor on every flow's rate (1.0 = as listed in ``flows``)."""
 
     @property
     def net_path(self) -> Path:
@@ -248,6 +250,8 @@ def check_scenario(s: Scenario) -> None:
         if a.length_m <= 0 or a.glances_per_passage < 0 or a.glance_mean_s <= 0 \
                 or a.glance_sd_s < 0:
             raise ScenarioError(f"{where}: ad segment {a} has a non-positive parameter")
+    if not (s.demand_scale > 0 and math.isfinite(s.demand_scale)):
+        raise ScenarioError(f"{where}: demand_scale {s.demand_scale} must be positive")
     if not s.flows and not s.initial_vehicles and not s.replay:
         raise ScenarioError(f"{where}: no demand (flows, initial_vehicles or replay)")
 
@@ -283,8 +287,9 @@ def write_demand(scenario: Scenario, share: float, path: Path, duration_s: float
     for k, group in enumerate(scenario.initial_vehicles):
         lines += [f"    {v}" for v in _placed(group, k, scenario, route_edge_lengths_m)]
     for f in scenario.flows:
+        rate = f.vehs_per_hour * scenario.demand_scale
         lines.append(f'    <flow id="{f.id}" type="{MIXED_TYPE}" route="{f.route}" begin="0" '
-                     f'end="{duration_s}" vehsPerHour="{f.vehs_per_hour}" '
+                     f'end="{duration_s}" vehsPerHour="{rate!r}" '
                      f'departLane="{f.depart_lane}" departSpeed="{f.depart_speed}"/>')
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")
