@@ -81,15 +81,3 @@ def test_cli_run_csv_and_bad_input(policy_path, tmp_path, capsys):
         main(["run", "ring", "--share", "1.5", "--out", str(tmp_path / "y")])
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["cli"]  # no half-written folders
-
-
-def test_zone_placement_report(policy, tmp_path):
-    from atd3_sumo.sumo.zones import PlacementConfig, placement_study
-
-    cfg = PlacementConfig(offsets_s=(0.3, 5.0),
-                          run=RunConfig(seed=1, duration_s=15.0, progress=False))
-    table = placement_study(load_scenario("highway"), policy, tmp_path / "z", cfg)
-    assert list(table["placement"]) == ["no_zone", "offset_0.3s", "offset_5s"]
-    assert table.loc[1, "offset_m"] == pytest.approx(0.3 * 22.22, abs=0.01)
-    for name in ("placement.csv", "placement.md", "placement.png"):
-        assert (tmp_path / "z" / name).is_file()

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 
 from atd3_sumo.sumo.scenario import NETWORKS_DIR
+from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S
 
 SHIPPED_POLICY = NETWORKS_DIR.parent / "policies" / "atd3_ngsim.pt"
 DEMO_SCENARIO = "highway"
@@ -86,15 +88,42 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def cmd_zones(args) -> int:
-    from atd3_sumo.sumo.scenario import load_scenario
-    from atd3_sumo.sumo.zones import PlacementConfig, placement_study
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} must be positive")
+    return value
 
-    cfg = PlacementConfig(offsets_s=tuple(args.offsets), include_no_zone=not args.no_reference,
-                          run=replace(_run_config(args), progress=False))
-    table = placement_study(load_scenario(args.scenario), _policy(args.policy), args.out, cfg)
-    print(table.to_string(index=False))
-    print(f"report in {Path(args.out) / 'placement.md'}")
+
+def cmd_zones(args) -> int:
+    from atd3_sumo.studies.ray_runs import ParallelConfig
+    from atd3_sumo.studies.zone_placement import StudyConfig, placement_study
+    from atd3_sumo.sumo.scenario import load_scenario
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {args.seeds}")
+    cfg = StudyConfig(offsets_s=tuple(args.offsets), seeds=tuple(range(args.seeds)),
+                      demand_scales=tuple(args.demand_scale), shares=tuple(args.shares),
+                      duration_s=args.duration, warmup_s=args.warmup,
+                      keep_outputs=args.keep_outputs)
+    parallel = ParallelConfig(workers=args.workers, address=args.address,
+                              progress=not args.no_progress)
+    policy = Path(args.policy) if args.policy else SHIPPED_POLICY
+    try:
+        result = placement_study(load_scenario(args.scenario), policy, args.out, cfg, parallel)
+    except KeyboardInterrupt:
+        print(f"atd3-sumo zones: interrupted; finished runs are kept in "
+              f"{Path(args.out) / 'runs'}: run the same command again to resume",
+              file=sys.stderr)
+        return 130
+    md = (result.out_dir / "summary.md").read_text()
+    print(md)
+    print(f"{result.executed} runs executed, {len(result.runs) - result.executed} from the "
+          f"cache; report in {result.out_dir}")
+    if len(result.failed):
+        print(f"atd3-sumo zones: {len(result.failed)} runs failed (listed in summary.md); "
+              "run the same command again to retry them", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -113,13 +142,30 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     p.set_defaults(func=cmd_demo)
 
-    p = subparsers.add_parser("zones", help="compare deceleration-zone placements upstream "
-                              "of the scenario's hotspot")
+    p = subparsers.add_parser("zones", help="deceleration-zone placement study upstream of "
+                              "the scenario's hotspot (parallel SUMO runs on Ray)")
     p.add_argument("scenario", help="scenario with a hotspot and a zone (e.g. highway)")
-    p.add_argument("--offsets", type=float, nargs="+", default=[0.3, 2.0, 5.0, 10.0],
+    p.add_argument("--out", required=True, help="output folder: the report, and the cache of "
+                   "finished runs under runs/ (a rerun resumes from it)")
+    p.add_argument("--offsets", type=float, nargs="+", default=list(DEFAULT_OFFSETS_S),
                    help="zone end before the hotspot, seconds of driving at the zone speed "
-                   "(default 0.3 2 5 10; 0.3 is the paper's advice)")
-    p.add_argument("--no-reference", action="store_true", help="skip the run without a zone")
-    p.add_argument("--out", required=True, help="output folder")
-    _common(p)
+                   "(default 0.3 1 2 3 5 7.5 10; no zone and the paper's 0.3 are always run)")
+    p.add_argument("--seeds", type=int, default=10, help="seeds 0..N-1, each run in every "
+                   "placement (default 10)")
+    p.add_argument("--demand-scale", type=_positive, nargs="+", default=[1.0],
+                   help="factors on every flow (default 1.0)")
+    p.add_argument("--shares", type=_share, nargs="+", default=[0.2],
+                   help="shares of learned drivers (default 0.2)")
+    p.add_argument("--duration", type=float, help="simulated seconds per run (default: the "
+                   "scenario's)")
+    p.add_argument("--warmup", type=float, default=60.0, help="seconds dropped from every "
+                   "measure at the start of each run (default 60)")
+    p.add_argument("--workers", type=int, help="runs at once on a local Ray (default: the "
+                   "number of cores)")
+    p.add_argument("--address", help="join a running Ray cluster (e.g. 'auto' or HOST:6379) "
+                   "instead of starting a local one")
+    p.add_argument("--policy", help=f"policy file (default: {SHIPPED_POLICY})")
+    p.add_argument("--keep-outputs", action="store_true", help="keep every run's SUMO outputs "
+                   "under OUT/runs/ (large)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_zones)

@@ -1,0 +1,1 @@
+"""Studies: grids of SUMO runs with a question, paired comparisons and reports."""

@@ -1,0 +1,173 @@
+"""Independent runs as Ray tasks, with a cache of finished runs, retries and a progress bar.
+
+Each run is one Ray task, run by a worker process that holds one simulation at a time
+(libsumo holds one per process); a worker runs its tasks one after another, each starting
+and closing its own simulation, so the import cost (torch, SUMO) is paid once per worker.
+A task whose process dies is retried in a new one.
+A finished run is written to the cache at once (one JSON file per key, renamed into
+place), so an interrupted or partly failed study keeps every run that finished and the
+next invocation runs only what is missing. A run that raises is tried again
+``retries`` times, then reported with its error; the others go on.
+
+Ray is an optional dependency (``pip install 'atd3-sumo[study]'``), imported when needed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+RAY_HINT = "`pip install 'atd3-sumo[study]'` (or `pip install ray`)"
+
+
+def require_ray():
+    """Import ray, or say how to install it."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise RuntimeError(f"studies run their SUMO runs on Ray, which is not installed: "
+                           f"{RAY_HINT}") from exc
+    return ray
+
+
+@dataclass(frozen=True)
+class ParallelConfig:
+    """Where and how the runs of a study execute."""
+
+    workers: int | None = None
+    """Runs at once (None: a local Ray's cores, or as many as a cluster takes)."""
+    address: str | None = None
+    """Join this running Ray cluster ('auto', or 'HOST:PORT') instead of starting one."""
+    retries: int = 1
+    """A run that fails is tried again this many times before it is reported."""
+    progress: bool = True
+    """A progress bar over runs (with an ETA) on stderr."""
+
+    def __post_init__(self):
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {self.workers}")
+        if self.retries < 0:
+            raise ValueError(f"retries must not be negative, got {self.retries}")
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What became of one run."""
+
+    key: str
+    """The run's cache key."""
+    result: dict | None
+    """What the run returned (None when it failed)."""
+    error: str | None = None
+    """The last error of a failed run."""
+    cached: bool = False
+    """Taken from the cache of an earlier invocation."""
+
+
+class ResultCache:
+    """Finished runs as ``<directory>/<key>.json``."""
+
+    def __init__(self, directory: str | Path):
+        self.directory = Path(directory)
+
+    def path(self, key: str) -> Path:
+        """Where a run's result is kept."""
+        return self.directory / f"{key}.json"
+
+    def get(self, key: str) -> dict | None:
+        """A finished run's result, or None (an unreadable file counts as not finished)."""
+        try:
+            return json.loads(self.path(key).read_text())["result"]
+        except (FileNotFoundError, ValueError, KeyError):
+            return None
+
+    def put(self, key: str, result: dict) -> None:
+        """Keep a result; written to a temporary file first, so it is whole or absent."""
+        self.directory.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=f".{key}.", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            json.dump({"key": key, "result": result}, fh, indent=1)
+        os.replace(tmp, self.path(key))
+
+
+def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,
+            shared: dict | None = None) -> list[Outcome]:
+    """``fn(**jobs[key], **shared)`` for every key not in the cache, each a Ray task;
+    returns one outcome per job, in the order of ``jobs``. ``shared`` values (e.g. a
+    policy) are put into Ray's object store once. Ctrl-C or SIGTERM cancels the runs
+    still going and raises KeyboardInterrupt; finished runs stay cached."""
+    outcomes: dict[str, Outcome] = {}
+    todo = {}
+    for key, kwargs in jobs.items():
+        result = cache.get(key)
+        if result is None:
+            todo[key] = kwargs
+        else:
+            outcomes[key] = Outcome(key, result, cached=True)
+    if todo:
+        outcomes |= _run_on_ray(fn, todo, cache, cfg, shared or {})
+    return [outcomes[k] for k in jobs]
+
+
+def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared: dict):
+    from tqdm import tqdm
+
+    ray = require_ray()
+    started = not ray.is_initialized()
+    if started and cfg.address:
+        ray.init(address=cfg.address, logging_level=logging.ERROR, log_to_driver=False)
+    elif started:
+        ray.init(num_cpus=cfg.workers or os.cpu_count(), include_dashboard=False,
+                 logging_level=logging.ERROR, log_to_driver=False,
+                 object_store_memory=200 * 1024**2)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    outcomes, pending = {}, {}
+    queue = list(todo.items())
+    # at most `workers` runs in flight (on a cluster too); without it, a local Ray's cores
+    at_once = cfg.workers or (len(queue) if cfg.address else os.cpu_count() or 1)
+    bar = tqdm(total=len(todo), unit="run", desc="runs", disable=not cfg.progress,
+               mininterval=1.0)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=cfg.retries, retry_exceptions=True)(fn)
+        refs = {k: ray.put(v) for k, v in shared.items()}
+        while queue or pending:
+            while queue and len(pending) < at_once:
+                key, kwargs = queue.pop(0)
+                pending[task.remote(**kwargs, **refs)] = key
+            done, _ = ray.wait(list(pending), num_returns=1)
+            key = pending.pop(done[0])
+            try:
+                result = ray.get(done[0])
+            except ray.exceptions.RayError as exc:  # the task raised, or its process died
+                outcomes[key] = Outcome(key, None, error=_error_text(exc))
+            else:
+                cache.put(key, result)
+                outcomes[key] = Outcome(key, result)
+            bar.update()
+    except KeyboardInterrupt:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        bar.close()
+        signal.signal(signal.SIGTERM, previous)
+        if started:
+            ray.shutdown()
+    return outcomes
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _error_text(exc) -> str:
+    """The original error of a failed task in one line."""
+    cause = getattr(exc, "cause", None) or exc
+    text = str(cause).strip().splitlines()
+    return f"{type(cause).__name__}: {text[0] if text else ''}"[:500]
+

@@ -1,0 +1,232 @@
+"""The deceleration-zone placement study: grid, common random numbers, Ray runs, cache,
+resume, failures, report (real SUMO runs through Ray)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from atd3_sumo.cli import main
+from atd3_sumo.cli.sumo_cmd import SHIPPED_POLICY
+from atd3_sumo.studies.ray_runs import ParallelConfig
+from atd3_sumo.studies.zone_placement import (
+    NO_ZONE,
+    RunSpec,
+    StudyConfig,
+    grid,
+    placement_study,
+    placement_variant,
+    run_key,
+    study_sites,
+)
+from atd3_sumo.sumo.runner import RunConfig, run_scenario
+from atd3_sumo.sumo.scenario import load_scenario, write_demand
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = StudyConfig(offsets_s=(0.3,), seeds=(0, 1), duration_s=30.0, warmup_s=5.0)
+"""2 placements (no zone, 0.3 s) x 2 seeds x 30 s."""
+TIMING = {"wall_time_s"}  # the only columns allowed to differ between executions
+
+
+def test_grid_always_has_no_zone_and_the_papers_placement():
+    cfg = StudyConfig(offsets_s=(5.0, 2.0), seeds=(0, 1))
+    assert cfg.placements_s == (None, 0.3, 2.0, 5.0)
+    specs = grid(cfg)
+    assert len(specs) == 8 and [s.placement for s in specs[:4]] == [NO_ZONE, "0.3 s", "2 s",
+                                                                      "5 s"]
+    highway = load_scenario("highway")
+    v = placement_variant(highway, RunSpec(2.0, 1.2, 0.2, 0))
+    assert v.zones[0].end_m == pytest.approx(1940 - 2 * 22.22)
+    assert v.demand_scale == 1.2 and placement_variant(highway, specs[0]).zones == ()
+    for bad in (dict(seeds=()), dict(seeds=(1, 1)), dict(offsets_s=(-1.0,)),
+                dict(demand_scales=(0.0,)), dict(shares=(1.5,)),
+                dict(duration_s=30.0, warmup_s=60.0)):
+        with pytest.raises(ValueError):
+            StudyConfig(**bad)
+    with pytest.raises(ValueError, match="section"):
+        study_sites(highway, StudyConfig(offsets_s=(60.0,)))
+
+
+def test_cache_key_names_what_decides_a_run():
+    highway = load_scenario("highway")
+    sites = study_sites(highway, SMALL)
+    spec = RunSpec(0.3, 1.0, 0.2, 0)
+
+    def key(s=spec, cfg=SMALL, policy="p", code="c"):
+        return run_key(highway, s, cfg, sites, policy, code)
+
+    assert key() == key() and key().startswith("offset0.3s-demand1-share0.2-seed0-")
+    others = {key(replace(spec, seed=1)), key(replace(spec, demand_scale=1.2)),
+              key(replace(spec, share=0.5)), key(replace(spec, offset_s=None)),
+              key(policy="q"), key(code="d"), key(cfg=replace(SMALL, warmup_s=10.0))}
+    assert key() not in others and len(others) == 7
+    assert key(cfg=replace(SMALL, seeds=(0, 1, 2), offsets_s=(0.3, 5.0))) == key()  # kept
+
+
+def test_demand_scale_scales_every_flow(tmp_path):
+    highway = load_scenario("highway")
+    text = write_demand(replace(highway, demand_scale=1.5), 0.2, tmp_path / "d.rou.xml",
+                        60.0).read_text()
+    rates = [float(f.get("vehsPerHour")) for f in ET.fromstring(text).iter("flow")]
+    assert rates == [f.vehs_per_hour * 1.5 for f in highway.flows]
+
+
+@pytest.mark.sumo
+def test_common_random_numbers(policy, tmp_path):
+    """The same seed gives the same vehicles (arrival, type, depart lane and speed, so the
+    speed factor) in every placement, although the zone changes how they drive."""
+    highway = load_scenario("highway")
+    cfg = RunConfig(duration_s=80.0, progress=False)
+
+    def first_rows(offset, seed):
+        out = tmp_path / f"{offset}-{seed}"
+        run_scenario(placement_variant(highway, RunSpec(offset, 1.0, 0.2, seed)), policy, out,
+                     replace(cfg, seed=seed))
+        fcd = pd.read_parquet(out / "fcd.parquet")
+        first = fcd.groupby("vehicle_id").first()[["timestep_time", "vehicle_type",
+                                                    "vehicle_lane", "vehicle_speed"]]
+        return first.sort_index(), fcd
+
+    none0, fcd_none = first_rows(None, 0)
+    zone0, fcd_zone = first_rows(10.0, 0)
+    pd.testing.assert_frame_equal(none0, zone0)
+    joined = fcd_none.merge(fcd_zone, on=["timestep_time", "vehicle_id"])
+    assert (joined["vehicle_speed_x"] - joined["vehicle_speed_y"]).abs().max() > 1.0
+    other = first_rows(None, 1)[0]
+    common = none0.index.intersection(other.index)
+    assert not none0.loc[common].equals(other.loc[common])  # another seed draws otherwise
+
+
+def _study(out, cfg=SMALL, workers=1):
+    return placement_study(load_scenario("highway"), SHIPPED_POLICY, out, cfg,
+                           ParallelConfig(workers=workers, progress=False))
+
+
+def _measures(runs: pd.DataFrame) -> pd.DataFrame:
+    return runs.drop(columns=sorted(TIMING)).reset_index(drop=True).astype(
+        {c: float for c in runs.columns if runs[c].dtype.kind in "iu" and c != "seed"})
+
+
+@pytest.fixture(scope="module")
+def ray_session():
+    """One local Ray with 2 CPUs for the studies of this module (a study reuses a running
+    Ray; its `workers` caps the runs in flight)."""
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory, ray_session):
+    """The small study on one worker, every run's SUMO outputs kept."""
+    out = tmp_path_factory.mktemp("zones") / "one"
+    return _study(out, replace(SMALL, keep_outputs=True), workers=1)
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_study_numbers_by_hand(one_worker):
+    runs = one_worker.runs
+    assert one_worker.executed == 4 and list(runs["status"]) == ["ok"] * 4
+    assert list(runs["placement"]) == [NO_ZONE, "0.3 s", NO_ZONE, "0.3 s"]
+    for r in runs.itertuples():
+        run_dir = one_worker.out_dir / "runs" / r.key
+        fcd = pd.read_parquet(run_dir / "fcd.parquet")
+        inside = fcd["timestep_time"] >= 5.0 - 1e-9
+        km = fcd.loc[inside, "vehicle_speed"].sum() * 0.1 / 1000
+        conflicts = pd.read_csv(run_dir / "ssm_conflicts.csv")
+        late = conflicts[conflicts["begin_s"] >= 5.0]
+        n = int(((late["min_ttc_s"] < 3) | (late["max_drac_mps2"] > 3)
+                 | (late["pet_s"] < 2)).sum())
+        assert r.veh_km == pytest.approx(km) and r.any_conflicts == n
+        assert r.any_conflicts_per_1e6_veh_km == pytest.approx(n / km * 1e6)
+        assert r.any_conflicts_per_h == pytest.approx(n / (25 / 3600))
+        assert 0 <= r.envelope_inside_share <= 1
+    summary = one_worker.summary
+    assert list(summary["placement"]) == [NO_ZONE, "0.3 s"]
+    assert summary.loc[0, "veh_km"] == pytest.approx(runs.loc[[0, 2], "veh_km"].sum())
+    for name in ("placement.csv", "summary.csv", "summary.md", "placement.png",
+                 "tradeoff.png"):
+        assert (one_worker.out_dir / name).is_file()
+    md = (one_worker.out_dir / "summary.md").read_text()
+    assert "4 of 4 runs finished" in md and "first 5 s are dropped as warm-up" in md
+    assert md.rstrip().splitlines()[-1].startswith("**")  # the closing line
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_two_workers_give_identical_results_and_resume(one_worker, tmp_path, ray_session):
+    two = _study(tmp_path / "two", SMALL, workers=2)
+    pd.testing.assert_frame_equal(_measures(one_worker.runs), _measures(two.runs))
+    pd.testing.assert_frame_equal(one_worker.summary, two.summary)
+    # a third seed later: only its two runs are executed, the others come from the cache
+    more = _study(tmp_path / "two", replace(SMALL, seeds=(0, 1, 2)), workers=2)
+    assert more.executed == 2 and len(more.runs) == 6
+    pd.testing.assert_frame_equal(_measures(more.runs[more.runs["seed"] < 2]),
+                                  _measures(two.runs))
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_a_failing_run_is_reported_and_the_others_kept(one_worker):
+    # SUMO refuses a seed beyond its integer range: those runs fail (after their retry)
+    bad = _study(one_worker.out_dir, replace(SMALL, seeds=(0, 2**31)), workers=2)
+    assert bad.executed == 2
+    failed = bad.failed
+    assert list(failed["seed"]) == [2**31] * 2
+    assert all("TraCIException" in e for e in failed["error"])
+    kept = bad.runs[bad.runs["status"] == "ok"]
+    pd.testing.assert_frame_equal(_measures(kept),
+                                  _measures(one_worker.runs[one_worker.runs["seed"] == 0]))
+    assert not any(str(2**31) in p.name for p in (one_worker.out_dir / "runs").glob("*.json"))
+    md = (one_worker.out_dir / "summary.md").read_text()
+    assert "2 of 4 runs finished (2 failed)" in md and "Failed runs" in md
+
+
+def test_cli_rejects_bad_study_input(tmp_path, capsys):
+    assert main(["zones", "highway", "--offsets", "60", "--out", str(tmp_path / "a")]) == 1
+    assert "section" in capsys.readouterr().err
+    assert main(["zones", "highway", "--seeds", "0", "--out", str(tmp_path / "b")]) == 1
+    assert main(["zones", "highway", "--duration", "30", "--out", str(tmp_path / "c")]) == 1
+    assert "warm-up" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["zones", "highway", "--demand-scale", "0", "--out", str(tmp_path / "d")])
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_interrupted_study_keeps_finished_runs_and_resumes(tmp_path):
+    out = tmp_path / "z"
+    args = ["zones", "highway", "--offsets", "0.3", "--seeds", "2", "--duration", "30",
+            "--warmup", "5", "--workers", "1", "--no-progress", "--out", str(out)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    code = "import sys, atd3_sumo.cli as c; sys.exit(c.main(sys.argv[1:]))"
+    p = subprocess.Popen([sys.executable, "-c", code, *args], env=env, cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not list((out / "runs").glob("*.json")) and time.time() < deadline:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "run the same command again to resume" in err
+    done = len(list((out / "runs").glob("*.json")))
+    assert 1 <= done < 4 and not (out / "summary.md").exists()
+    again = subprocess.run([sys.executable, "-c", code, *args], env=env, cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert f"{4 - done} runs executed, {done} from the cache" in again.stdout
+    assert np.isfinite(pd.read_csv(out / "placement.csv")["veh_km"]).all()
