@@ -156,8 +156,8 @@ def register(subparsers) -> None:
                    help="factors on every flow (default 1.0)")
     p.add_argument("--shares", type=_share, nargs="+", default=[0.2],
                    help="shares of learned drivers (default 0.2)")
-    p.add_argument("--duration", type=float, help="simulated seconds per run (default: the "
-                   "scenario's)")
+    p.add_argument("--duration", type=float, default=180.0, help="simulated seconds per run, "
+                   "warm-up included (default 180)")
     p.add_argument("--warmup", type=float, default=60.0, help="seconds dropped from every "
                    "measure at the start of each run (default 60)")
     p.add_argument("--workers", type=int, help="runs at once on a local Ray (default: the "

@@ -139,7 +139,10 @@ def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared:
             while queue and len(pending) < at_once:
                 key, kwargs = queue.pop(0)
                 pending[task.remote(**kwargs, **refs)] = key
-            done, _ = ray.wait(list(pending), num_returns=1)
+            # a timeout, so that Ctrl-C and SIGTERM are handled while long runs go on
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            if not done:
+                continue
             key = pending.pop(done[0])
             try:
                 result = ray.get(done[0])

@@ -66,8 +66,9 @@ class StudyConfig:
     """Factors on every flow of the scenario."""
     shares: tuple[float, ...] = (0.2,)
     """Shares of learned drivers."""
-    duration_s: float | None = None
-    """Simulated time per run, s; None = the scenario's default."""
+    duration_s: float | None = 180.0
+    """Simulated time per run, s (the warm-up included); None = the scenario's default.
+    180 s lets the default grid (80 runs) finish within about 30 minutes on 2 shared cores."""
     warmup_s: float = 60.0
     """Dropped from every measure at the start of each run, s."""
     section_upstream_m: float = 900.0
