@@ -326,8 +326,9 @@ def write_demand(scenario: Scenario, share: float, path: Path, duration_s: float
     for k, group in enumerate(scenario.initial_vehicles):
         lines += [f"    {v}" for v in _placed(group, k, scenario, route_edge_lengths_m)]
     for f in scenario.flows:
+        rate = f.vehs_per_hour * scenario.demand_scale
         lines.append(f'    <flow id="{f.id}" type="{MIXED_TYPE}" route="{f.route}" begin="0" '
-                     f'end="{duration_s}" vehsPerHour="{round(f.vehs_per_hour * scale, 6)!r}" '
+                     f'end="{duration_s}" vehsPerHour="{round(rate, 6)!r}" '
                      f'departLane="{f.depart_lane}" departSpeed="{f.depart_speed}"/>')
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")
