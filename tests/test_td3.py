@@ -75,11 +75,11 @@ def test_resume_equals_uninterrupted(split, tmp_path):
     train_td3(replace(TINY, epochs=1), *split, out_dir=tmp_path, progress=False)
     with pytest.raises(ValueError, match="another config"):
         train_td3(replace(TINY, seed=5), *split, out_dir=tmp_path, resume=True, progress=False)
-    # the checkpoint's config says epochs=1: continuing to 2 epochs is the same run extended
-    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
-    ckpt["config"]["epochs"] = 2
-    torch.save(ckpt, tmp_path / "checkpoint.pt")
+    # the checkpoint's run had 1 epoch: asking for 2 extends that same run
     resumed = train_td3(TINY, *split, out_dir=tmp_path, resume=True, progress=False)
+    with pytest.raises(ValueError, match="already holds 2 epochs"):
+        train_td3(replace(TINY, epochs=1), *split, out_dir=tmp_path, resume=True,
+                  progress=False)
     states = np.random.default_rng(0).normal(12, 3, (5, 10, 3))
     np.testing.assert_allclose(full.policy.act(states).accel_mps2,
                                resumed.policy.act(states).accel_mps2, rtol=1e-6)

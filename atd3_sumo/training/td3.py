@@ -283,8 +283,13 @@ def _train(config, train, validation, out_dir, resume, progress, init_policy) ->
         if ckpt_path is None or not ckpt_path.is_file():
             raise FileNotFoundError(f"no checkpoint to resume at {ckpt_path}")
         ckpt = torch.load(ckpt_path, weights_only=False)
-        if ckpt["config"] != config.to_dict() or ckpt["train_digest"] != train_digest:
+        # more epochs than the checkpoint's run had is an extension, anything else another run
+        if ({**ckpt["config"], "epochs": config.epochs} != config.to_dict()
+                or ckpt["train_digest"] != train_digest):
             raise ValueError(f"{ckpt_path} was written with another config or training data")
+        if ckpt["epoch"] + 1 > config.epochs:
+            raise ValueError(f"{ckpt_path} already holds {ckpt['epoch'] + 1} epochs, more than "
+                             f"the {config.epochs} asked for")
         agent.load_state_dict(ckpt["agent"])
         buffer.load_state_dict(ckpt["buffer"])
         rng.bit_generator.state = ckpt["numpy_rng"]
