@@ -55,7 +55,7 @@ class TrainingEnvelope:
         return cls(
             minimum=_triple(flat.min(axis=0)),
             maximum=_triple(flat.max(axis=0)),
-            percentiles={float(p): _triple(v) for p, v in zip(wanted, values)},
+            percentiles={float(p): _triple(v) for p, v in zip(wanted, values, strict=True)},
             bound_percentiles=(float(bound_percentiles[0]), float(bound_percentiles[1])),
             rows=len(flat),
         )
@@ -108,7 +108,7 @@ class TrainingEnvelope:
             f"{name:10s} inside {lo:7.2f} .. {hi:7.2f} {units[name]} (p{lo_p:g}..p{hi_p:g}); "
             f"range {mn:7.2f} .. {mx:7.2f}"
             for name, lo, hi, mn, mx in zip(FEATURES, self.low, self.high, self.minimum,
-                                            self.maximum))
+                                            self.maximum, strict=True))
 
 
 def _triple(values) -> tuple[float, float, float]:
