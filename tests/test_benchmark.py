@@ -6,8 +6,11 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
+from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.data.synthetic import synthetic_episodes
-from atd3_sumo.evaluation.benchmark import METHODS, PAPER_RMSPE_PCT, showcase_episode, summarise
+from atd3_sumo.evaluation.benchmark import METHODS, showcase_episode, summarise
+from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.policy_file import load_policy
 
 
 @pytest.fixture(scope="module")
@@ -25,10 +28,18 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
                  "--no-progress"]) == 0
     table = pd.read_csv(out / "table1.csv")
     assert list(table.method) == list(METHODS)
-    assert np.all(np.isfinite(table.rmspe_pct_mean)) and np.all(table.rmspe_pct_mean >= 0)
-    assert np.all((table.collision_rate_permille >= 0) & (table.collision_rate_permille <= 1000))
-    assert table.set_index("method").paper_rmspe_pct["ATD3"] == PAPER_RMSPE_PCT["ATD3"]
-    assert table.set_index("method").follownet_spacing_mse_m2["RNN"] == 23.86
+    # the table reports what the saved models do on the test episodes scored (--quick: the
+    # first 4 of the split; one seed, so the mean is that run)
+    runs = pd.read_csv(out / "runs.csv").set_index("method")
+    rows = table.set_index("method")
+    for method in ("ANN", "Attn-CL", "ATD3"):
+        n = int(runs.test_episodes[method])
+        assert n == 4
+        test = EpisodeSet.load(cache / "test.npz").subset(np.arange(n))
+        metrics = evaluate(load_policy(out / "models" / f"{method}-seed0.pt"), test)
+        assert rows.rmspe_pct_mean[method] == pytest.approx(100 * metrics.rmspe, rel=1e-9)
+        assert rows.spacing_rmse_m[method] == pytest.approx(metrics.spacing_rmse_m, rel=1e-9)
+        assert rows.collision_rate_permille[method] == pytest.approx(1000 * metrics.collisions / n)
     md = (out / "table1.md").read_text()
     assert "| ATD3 |" in md and "7.55" in md
     assert "| ATD3 |" in capsys.readouterr().out

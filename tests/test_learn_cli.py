@@ -2,12 +2,15 @@
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
 from atd3_sumo.data.paths import default_source_dir
-from atd3_sumo.data.prepare import prepare
+from atd3_sumo.data.prepare import load_split, prepare
+from atd3_sumo.evaluation.closed_loop import rollout
+from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.policy_file import load_policy
 
 NGSIM = default_source_dir()
@@ -44,7 +47,17 @@ def test_evaluate_json_schema(trained, capsys):
     metrics = json.loads(out.read_text())
     assert {"rmspe", "spacing_rmse_m", "collisions", "drivers", "per_driver"} <= set(metrics)
     assert len(metrics["per_driver"]) == metrics["drivers"]
-    assert all(0 <= v < 10 for v in metrics["per_driver"].values())
+    # each driver's RMSPE is sqrt(Σ(V_sim - V_obs)² / Σ V_obs²) of the policy's own
+    # closed-loop speeds over that driver's test rows, recomputed here from a rollout
+    policy = load_policy(trained / "run" / "policy.pt")
+    test = load_split("test", trained / "cache")
+    history = max(HISTORY_STEPS, policy.history_steps)
+    sim = rollout(policy, test, history, policy.accel_bounds_mps2).speed_mps
+    obs = test.speed_mps[:, history:]
+    for driver, value in metrics["per_driver"].items():
+        rows = test.driver_id == driver
+        by_hand = np.sqrt(np.sum((sim[rows] - obs[rows]) ** 2) / np.sum(obs[rows] ** 2))
+        assert value == pytest.approx(by_hand, rel=1e-9)
     assert "RMSPE" in capsys.readouterr().out
 
 
@@ -63,7 +76,9 @@ def test_attention_outputs(trained, tmp_path):
     betas = table[[f"beta_{j}" for j in range(1, 11)]].to_numpy()
     assert abs(betas.sum(axis=1) - 1).max() < 1e-5
     findings = json.loads((tmp_path / "findings.json").read_text())
-    assert 0 < findings["share_last8"] < 1
+    # the share of attention on the last 8 observations is the mean of β_3 + ... + β_10
+    assert findings["share_last8"] == pytest.approx(betas[:, 2:].sum(axis=1).mean(), rel=1e-6)
+    assert findings["share_last8_uniform"] == pytest.approx(0.8)
     assert (tmp_path / "attention_by_position.png").stat().st_size > 0
 
 

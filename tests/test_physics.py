@@ -43,9 +43,21 @@ def test_reward_prefers_closer_speed_and_guards_standstill():
 
 
 def test_observed_accel_replays_speed_exactly():
+    # follower 10, 10.5, 10.2, 9.0 m/s -> a = 5, -3, -12 m/s² (forward differences)
     v = np.array([10.0, 10.5, 10.2, 9.0])
     a = observed_accel(v, 0.1)
-    assert np.allclose(v[0] + np.cumsum(a) * 0.1, v[1:])
+    assert a == pytest.approx([5.0, -3.0, -12.0])
+    # replayed through kinematic_step behind a leader at 11, 11, 10, 10 m/s from a 20 m gap
+    leader = np.array([11.0, 11.0, 10.0, 10.0])
+    speed, gap, dv = np.array(v[0]), np.array(20.0), np.array(leader[0] - v[0])
+    gaps = []
+    for k in range(3):
+        speed, gap, dv = kinematic_step(speed, gap, dv, np.array(leader[k + 1]), np.array(a[k]),
+                                        0.1)
+        assert speed == pytest.approx(v[k + 1]) and dv == pytest.approx(leader[k + 1] - v[k + 1])
+        gaps.append(float(gap))
+    # ΔV 1, 0.5, -0.2, 1.0: gap 20 + 0.075 = 20.075, + 0.015 = 20.09, + 0.04 = 20.13
+    assert gaps == pytest.approx([20.075, 20.09, 20.13])
 
 
 def test_idm_equilibrium_and_free_road():

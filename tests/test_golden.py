@@ -1,0 +1,36 @@
+"""Golden test: the shipped policy, evaluated on the prepared test split it was trained
+beside, reproduces the test metrics stored in its file."""
+
+from __future__ import annotations
+
+import pytest
+
+from atd3_sumo.data.paths import default_cache_dir
+from atd3_sumo.data.prepare import load_split
+
+
+def _compare(now, stored, where: str = "metrics") -> None:
+    """Every number of ``stored`` equals ``now`` (to float rounding), recursively."""
+    if isinstance(stored, dict):
+        assert set(now) == set(stored), where
+        for key in stored:
+            _compare(now[key], stored[key], f"{where}[{key!r}]")
+    elif isinstance(stored, float):
+        assert now == pytest.approx(stored, rel=1e-6, abs=1e-9), where
+    else:
+        assert now == stored, where
+
+
+@pytest.mark.slow
+def test_shipped_policy_reproduces_its_test_metrics(policy):
+    from atd3_sumo.evaluation.report import evaluate_by_site
+
+    try:
+        train = load_split("train")
+    except FileNotFoundError:
+        pytest.skip(f"no prepared cache at {default_cache_dir()} (run `atd3-sumo data prepare`)")
+    if train.digest() != policy.metadata.get("train_digest"):
+        pytest.skip("the prepared training split is not the one the shipped policy was trained "
+                    f"on (digest {train.digest()[:12]} != {policy.metadata.get('train_digest')})")
+    stored = policy.metadata["test_metrics"]
+    _compare(evaluate_by_site(policy, load_split("test")), stored)
