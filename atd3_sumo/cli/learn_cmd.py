@@ -61,6 +61,7 @@ def _episodes(args):
 def _train(args) -> int:
     from atd3_sumo.data.prepare import load_split
     from atd3_sumo.evaluation.report import evaluate_by_site, format_metrics, model_card
+    from atd3_sumo.interrupt import Interrupted, StopRequest
     from atd3_sumo.training.td3 import TD3Config, train_td3, write_history
 
     config = TD3Config()
@@ -80,7 +81,14 @@ def _train(args) -> int:
     print(f"training ATD3 (seed {config.seed}, {config.epochs} epochs) on {len(train)} episodes, "
           f"validating on {len(validation)}")
     args.out.mkdir(parents=True, exist_ok=True)
-    result = train_td3(config, train, validation, out_dir=args.out, resume=args.resume)
+    with StopRequest("training stops at the end of this epoch, keeping its checkpoint") as stop:
+        try:
+            result = train_td3(config, train, validation, out_dir=args.out, resume=args.resume,
+                               stop=stop)
+        except Interrupted as exc:
+            print(f"atd3-sumo train: {exc}; continue with the same command and --resume",
+                  file=sys.stderr)
+            return 128 + stop.signum
     metrics = evaluate_by_site(result.policy, test)
     result.policy.metadata.update({"train_wall_s": result.wall_s, "test_metrics": metrics})
     result.policy.save(args.out / "policy.pt")

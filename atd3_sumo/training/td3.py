@@ -17,6 +17,7 @@ import copy
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -29,6 +30,7 @@ from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.batched_replay import BatchedReplay
 from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.models.critic import Critic
 from atd3_sumo.observation import HISTORY_STEPS, ObsNormalizer, make_observation
@@ -212,19 +214,29 @@ def train_td3(
     out_dir: str | Path | None = None,
     resume: bool = False,
     progress: bool = True,
+    stop: Callable[[], bool] | None = None,
 ) -> TrainResult:
     """Train on ``train``, select the epoch with the best closed-loop RMSPE on ``validation``.
 
     With ``out_dir``, a resumable checkpoint (networks, optimisers, buffer, generators) is
-    written there after every epoch, and ``resume=True`` continues from it.
+    written there after every epoch, and ``resume=True`` continues from it. When ``stop()``
+    is True at the end of an epoch (a :class:`~atd3_sumo.interrupt.StopRequest`), training
+    raises :class:`~atd3_sumo.interrupt.Interrupted` after that epoch's checkpoint.
     """
     if len(train) == 0 or len(validation) == 0:
         raise ValueError("training needs non-empty train and validation episode sets")
     with one_torch_thread():
-        return _train(config, train, validation, out_dir, resume, progress)
+        return _train(config, train, validation, out_dir, resume, progress, stop)
 
 
-def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
+def _stop_after(epoch: int, config, stop, ckpt_path) -> None:
+    """Raise Interrupted at the end of an epoch (not the last) when a stop was requested."""
+    if stop is not None and epoch + 1 < config.epochs and stop():
+        kept = f"checkpoint {ckpt_path} kept" if ckpt_path else "nothing kept (no out_dir)"
+        raise Interrupted(f"stopped after epoch {epoch + 1} of {config.epochs}; {kept}")
+
+
+def _train(config, train, validation, out_dir, resume, progress, stop=None) -> TrainResult:
     t_start = time.perf_counter()
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
@@ -303,6 +315,7 @@ def _train(config, train, validation, out_dir, resume, progress) -> TrainResult:
                 "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                 "history": history, "best": best, "epoch": epoch, "env": env, "state": state,
             })
+        _stop_after(epoch, config, stop, ckpt_path)
     wall_s = time.perf_counter() - t_start
     agent.actor.load_state_dict(best["actor"])
     policy = agent.policy({
