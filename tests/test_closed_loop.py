@@ -8,6 +8,7 @@ import torch
 
 from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import HISTORY_STEPS, fit_normalizer
 from atd3_sumo.policy_file import Policy
@@ -87,9 +88,9 @@ def test_same_seed_same_actor_and_resume_equals_uninterrupted(episodes, tmp_path
     whole = train_closed_loop(TINY, windows, episodes, episodes, progress=False)
     again = train_closed_loop(TINY, windows, episodes, episodes, progress=False)
     calls = iter([False, True])  # stop at the second validation point (inside phase 1)
-    cut = train_closed_loop(TINY, windows, episodes, episodes, progress=False,
-                            out_dir=tmp_path, stop=lambda: next(calls))
-    assert cut.policy.metadata["updates_done"] == 4
+    with pytest.raises(Interrupted, match="after update 4 of 6"):
+        train_closed_loop(TINY, windows, episodes, episodes, progress=False, out_dir=tmp_path,
+                          stop=lambda: next(calls))
     resumed = train_closed_loop(TINY, windows, episodes, episodes, progress=False,
                                 out_dir=tmp_path, resume=True)
     assert [r["update"] for r in resumed.history] == [r["update"] for r in whole.history]
@@ -101,8 +102,9 @@ def test_same_seed_same_actor_and_resume_equals_uninterrupted(episodes, tmp_path
 
 def test_resume_refuses_another_config(episodes, tmp_path):
     windows = episode_windows(episodes, 10)
-    train_closed_loop(TINY, windows, episodes, episodes, progress=False, out_dir=tmp_path,
-                      stop=lambda: True)
+    with pytest.raises(Interrupted):
+        train_closed_loop(TINY, windows, episodes, episodes, progress=False, out_dir=tmp_path,
+                          stop=lambda: True)
     with pytest.raises(ValueError, match="another trainer, config"):
         train_closed_loop(replace(TINY, seed=1), windows, episodes, episodes, progress=False,
                           out_dir=tmp_path, resume=True)

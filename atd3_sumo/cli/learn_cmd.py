@@ -93,12 +93,7 @@ def _episodes(args):
 
 def _train(args) -> int:
     from atd3_sumo.evaluation.report import evaluate_by_site, format_metrics, model_card
-    from atd3_sumo.training.closed_loop import (
-        ClosedLoopConfig,
-        train_closed_loop,
-        window_source,
-    )
-    from atd3_sumo.training.td3 import TD3Config, train_td3, write_history
+    from atd3_sumo.interrupt import Interrupted, StopRequest
 
     try:
         overrides = json.loads(args.config.read_text()) if args.config else {}
@@ -109,42 +104,13 @@ def _train(args) -> int:
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
     args.out.mkdir(parents=True, exist_ok=True)
-    policy, stages = None, []
-    if args.trainer.startswith("closed-loop"):
-        cl = overrides.get("closed_loop", {}) if args.trainer == "closed-loop+td3" else overrides
-        config = ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(), **cl})
-        if args.seed is not None:
-            config = replace(config, seed=args.seed)
-        print(f"training the attention actor closed loop (seed {config.seed}, "
-              f"{config.updates} updates in phases {list(config.phases)} of (rollout steps, "
-              f"updates)) on {len(train)} training episodes"
-              f"{' and every other recorded row of their drivers' if config.all_rows else ''}"
-              f", validating on {len(validation)}", flush=True)
-        cl_dir = args.out / "closed_loop" if args.trainer == "closed-loop+td3" else args.out
-        result = train_closed_loop(config, window_source(config, train, args.cache), train,
-                                   validation, out_dir=cl_dir, resume=args.resume
-                                   and (cl_dir / "checkpoint.pt").is_file())
-        policy = result.policy
-        stages.append(("closed-loop", result.wall_s))
-        write_history(cl_dir / "history.jsonl", result.history)
-    if args.trainer.endswith("td3"):
-        td = overrides.get("td3", {}) if args.trainer == "closed-loop+td3" else overrides
-        base = (TD3Config.from_closed_loop(actor=policy.spec) if policy is not None
-                else TD3Config())
-        config = TD3Config.from_dict({**base.to_dict(), **td})
-        if args.seed is not None:
-            config = replace(config, seed=args.seed)
-        if args.epochs is not None:
-            config = replace(config, epochs=args.epochs)
-        start = "from the closed-loop actor" if policy is not None else "from a random actor"
-        print(f"training with TD3 {start} (seed {config.seed}, {config.epochs} epochs) on "
-              f"{len(train)} episodes, validating on {len(validation)}", flush=True)
-        td3_dir = args.out / "td3" if policy is not None else args.out
-        result = train_td3(config, train, validation, out_dir=td3_dir, resume=args.resume
-                           and (td3_dir / "checkpoint.pt").is_file(), init_policy=policy)
-        policy = result.policy
-        stages.append(("td3", result.wall_s))
-        write_history(td3_dir / "history.jsonl", result.history)
+    with StopRequest("training stops at its next checkpoint, keeping it") as stop:
+        try:
+            policy, stages = _train_stages(args, overrides, train, validation, stop)
+        except Interrupted as exc:
+            print(f"atd3-sumo train: {exc}; continue with the same command and --resume",
+                  file=sys.stderr)
+            return 128 + stop.signum
     metrics = evaluate_by_site(policy, test)
     wall_s = sum(w for _, w in stages)
     policy.metadata.update({"train_wall_s": wall_s, "test_metrics": metrics,
@@ -162,6 +128,61 @@ def _train(args) -> int:
     print(format_metrics(metrics, "test split"))
     print(f"wrote {args.out / 'policy.pt'}, history.jsonl, metrics.json, model_card.md")
     return 0
+
+
+def _train_stages(args, overrides: dict, train, validation, stop):
+    """The stages ``args.trainer`` asks for: (the final policy, [(stage, wall s), ...])."""
+    from atd3_sumo.training.closed_loop import ClosedLoopConfig, train_closed_loop, window_source
+    from atd3_sumo.training.td3 import TD3Config, train_td3, write_history
+
+    policy, stages = None, []
+    both = args.trainer == "closed-loop+td3"
+    if args.trainer.startswith("closed-loop"):
+        cl = overrides.get("closed_loop", {}) if both else overrides
+        config = ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(), **cl})
+        if args.seed is not None:
+            config = replace(config, seed=args.seed)
+        print(f"training the attention actor closed loop (seed {config.seed}, "
+              f"{config.updates} updates in phases {list(config.phases)} of (rollout steps, "
+              f"updates)) on {len(train)} training episodes"
+              f"{' and every other recorded row of their drivers' if config.all_rows else ''}"
+              f", validating on {len(validation)}", flush=True)
+        cl_dir = args.out / "closed_loop" if both else args.out
+        done = both and (cl_dir / "policy.pt").is_file() and args.resume
+        if done:  # a resumed two-stage run whose first stage had finished
+            from atd3_sumo.policy_file import load_policy
+
+            policy = load_policy(cl_dir / "policy.pt")
+            stages.append(("closed-loop", policy.metadata["train_time_s"]))
+        else:
+            result = train_closed_loop(config, window_source(config, train, args.cache), train,
+                                       validation, out_dir=cl_dir, stop=stop,
+                                       resume=args.resume and (cl_dir / "checkpoint.pt").is_file())
+            policy = result.policy
+            stages.append(("closed-loop", result.wall_s))
+            write_history(cl_dir / "history.jsonl", result.history)
+            if both:
+                policy.save(cl_dir / "policy.pt")
+    if args.trainer.endswith("td3"):
+        td = overrides.get("td3", {}) if both else overrides
+        base = (TD3Config.from_closed_loop(actor=policy.spec) if policy is not None
+                else TD3Config())
+        config = TD3Config.from_dict({**base.to_dict(), **td})
+        if args.seed is not None:
+            config = replace(config, seed=args.seed)
+        if args.epochs is not None:
+            config = replace(config, epochs=args.epochs)
+        start = "from the closed-loop actor" if policy is not None else "from a random actor"
+        print(f"training with TD3 {start} (seed {config.seed}, {config.epochs} epochs) on "
+              f"{len(train)} episodes, validating on {len(validation)}", flush=True)
+        td3_dir = args.out / "td3" if policy is not None else args.out
+        result = train_td3(config, train, validation, out_dir=td3_dir, init_policy=policy,
+                           resume=args.resume and (td3_dir / "checkpoint.pt").is_file(),
+                           stop=stop)
+        policy = result.policy
+        stages.append(("td3", result.wall_s))
+        write_history(td3_dir / "history.jsonl", result.history)
+    return policy, stages
 
 
 def _evaluate(args) -> int:

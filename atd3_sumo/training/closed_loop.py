@@ -38,6 +38,7 @@ from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.evaluation.closed_loop import evaluate
+from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import fit_normalizer, make_observation, warmup_steps
 from atd3_sumo.physics import kinematic_step
@@ -225,8 +226,8 @@ def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: Ep
 
     With ``out_dir``, a checkpoint is written there at every validation point, and
     ``resume=True`` continues from it exactly (same result as an uninterrupted run).
-    ``stop()`` is asked after every validation point; True ends training there (the
-    checkpoint is written first), and the result is the best actor so far.
+    ``stop()`` is asked after every validation point; True raises
+    :class:`~atd3_sumo.interrupt.Interrupted` there, after the checkpoint is written.
     """
     if len(train) == 0 or len(validation) == 0:
         raise ValueError("training needs non-empty train and validation episode sets")
@@ -270,9 +271,8 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
     bar = tqdm(total=config.updates, desc="train", unit="update", disable=not progress,
                initial=update)
     done = 0  # updates of earlier phases
-    stopped = False
     for steps, n_updates in config.phases:
-        if stopped or done + n_updates <= update:
+        if done + n_updates <= update:
             done += n_updates
             continue
         w = windows(T + steps)
@@ -315,9 +315,10 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                         "generator": generator.get_state(),
                         "torch_rng": torch.get_rng_state(), "history": history, "best": best,
                         "update": update})
-                if stop is not None and stop():
-                    stopped = True
-                    break
+                if stop is not None and update < config.updates and stop():
+                    kept = f"checkpoint {ckpt_path} kept" if ckpt_path else "nothing kept"
+                    raise Interrupted(f"stopped after update {update} of {config.updates}; "
+                                      f"{kept}")
         done += n_updates
     bar.close()
     actor.load_state_dict(best["state"])
