@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 
-<!-- generated on 2026-12-14T00:56:54.241173+00:00 by Eclipse SUMO netconvert 1.28.0
+<!-- generated on 2026-12-14T01:37:29.368104+00:00 by Eclipse SUMO netconvert 1.28.0
 <netconvertConfiguration xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xsi:noNamespaceSchemaLocation="http://sumo.dlr.de/xsd/netconvertConfiguration.xsd">
 
     <input>
@@ -29,7 +29,7 @@
     <location netOffset="0.00,0.00" convBoundary="0.00,-60.00,1800.00,0.00" origBoundary="0.00,-60.00,1800.00,0.00" projParameter="!"/>
 
     <edge id=":B_0" function="internal">
-        <lane id=":B_0_0" index="0" speed="12.50" length="3.31" shape="1016.53,-8.33 1017.50,-8.14 1018.16,-8.04 1018.83,-8.01 1019.82,-8.00"/>
+        <lane id=":B_0_0" index="0" speed="11.11" length="3.31" shape="1016.53,-8.33 1017.50,-8.14 1018.16,-8.04 1018.83,-8.01 1019.82,-8.00"/>
     </edge>
     <edge id=":B_1" function="internal">
         <lane id=":B_1_0" index="0" speed="13.89" length="3.32" shape="1016.50,-4.80 1019.82,-4.80"/>
@@ -54,7 +54,7 @@
         <lane id="C_D_1" index="1" speed="13.89" length="496.00" shape="1304.00,-1.60 1800.00,-1.60"/>
     </edge>
     <edge id="R_B" from="R" to="B" priority="1">
-        <lane id="R_B_0" index="0" speed="11.11" length="271.49" shape="750.31,-61.57 1016.53,-8.33"/>
+        <lane id="R_B_0" index="0" speed="8.33" length="271.49" shape="750.31,-61.57 1016.53,-8.33"/>
     </edge>
 
     <junction id="A" type="dead_end" x="0.00" y="0.00" incLanes="" intLanes="" shape="0.00,0.00 0.00,-6.40"/>
