@@ -173,17 +173,21 @@ def register(subparsers) -> None:
                    default=list(DEFAULT_OFFSETS_S),
                    help="zone end before the hotspot, seconds of driving at the zone speed "
                    "(default 0.3 1 2 3 5 7.5 10; no zone and the paper's 0.3 are always run)")
-    p.add_argument("--seeds", type=options.positive_int, default=10, help="seeds 0..N-1, each run in every "
+    p.add_argument("--seeds", type=options.positive_int, default=10,
+                   help="seeds 0..N-1, each run in every "
                    "placement (default 10)")
     p.add_argument("--demand-scale", type=options.positive_float, nargs="+", default=[1.0],
                    help="factors on every flow (default 1.0)")
     p.add_argument("--shares", type=options.share, nargs="+", default=[0.2],
                    help="shares of learned drivers (default 0.2)")
-    p.add_argument("--duration", type=options.positive_float, default=180.0, help="simulated seconds per run, "
+    p.add_argument("--duration", type=options.positive_float, default=180.0,
+                   help="simulated seconds per run, "
                    "warm-up included (default 180)")
-    p.add_argument("--warmup", type=options.non_negative_float, default=60.0, help="seconds dropped from every "
+    p.add_argument("--warmup", type=options.non_negative_float, default=60.0,
+                   help="seconds dropped from every "
                    "measure at the start of each run (default 60)")
-    p.add_argument("--workers", type=options.positive_int, help="runs at once on a local Ray (default: the "
+    p.add_argument("--workers", type=options.positive_int,
+                   help="runs at once on a local Ray (default: the "
                    "number of cores)")
     p.add_argument("--address", help="join a running Ray cluster (e.g. 'auto' or HOST:6379) "
                    "instead of starting a local one")
