@@ -121,7 +121,7 @@ def test_damaged_policy_files_are_clear_errors(tmp_path):
     payload["format_version"] = 1
     payload["spec"]["hidden_size"] = 9
     torch.save(payload, tmp_path / "mismatch.pt")
-    with pytest.raises(ValueError, match="incompatible"):
+    with pytest.raises(ValueError, match="do not fit a .attention. actor of hidden size 9: size"):
         load_policy(tmp_path / "mismatch.pt")
 
 
