@@ -8,9 +8,9 @@ learned driver is outside what it knows.
 
 The envelope is per feature (speed, ΔV, gap; SI units, :data:`atd3_sumo.observation.FEATURES`):
 the full range and a set of percentiles. A decision is *inside* when the newest observation
-of its state lies within [low, high] for every feature, where low and high are the
-``bound_percentiles`` of the training observations (default 0.1 % and 99.9 %: a single
-outlier row does not widen what the driver "knows").
+of its state lies within [low, high] for every feature, give or take a small margin, where
+low and high are the ``bound_percentiles`` of the training observations (default 0.1 % and
+99.9 %: a single outlier row does not widen what the driver "knows").
 """
 
 from __future__ import annotations
@@ -76,11 +76,20 @@ class TrainingEnvelope:
         """Upper bound of the inside per feature, (3,)."""
         return np.asarray(self.percentiles[self.bound_percentiles[1]])
 
+    @property
+    def margin(self) -> np.ndarray:
+        """Tolerance beyond [low, high] per feature, (3,): 1 % of the central 98 % (p1..p99)
+        of the training values, so that the very edge of the data counts as inside (SUMO
+        stops a car at exactly 0 m/s where NGSIM's slowest 0.1 % move at 5e-5 m/s)."""
+        return 0.01 * (np.asarray(self.percentiles[99.0]) - np.asarray(self.percentiles[1.0]))
+
     def contains(self, observations: np.ndarray) -> np.ndarray:
-        """Whether each observation (..., 3) lies inside on every feature; NaN is outside."""
+        """Whether each observation (..., 3) lies inside on every feature (within
+        :attr:`margin` of [low, high]); NaN is outside."""
         obs = np.asarray(observations, dtype=np.float64)
         with np.errstate(invalid="ignore"):
-            return ((obs >= self.low) & (obs <= self.high)).all(axis=-1)
+            return ((obs >= self.low - self.margin)
+                    & (obs <= self.high + self.margin)).all(axis=-1)
 
     def to_dict(self) -> dict:
         """JSON-able form (percentile keys as strings), with the feature names."""

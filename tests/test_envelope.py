@@ -26,13 +26,16 @@ def test_fit_range_percentiles_and_bounds():
 
 def test_contains_every_feature_and_nan_is_outside():
     env = TrainingEnvelope.fit(_grid(), bound_percentiles=(1.0, 99.0))
+    # margin: 1 % of p1..p99 = (0.098, 0.0196, 0.196)
+    np.testing.assert_allclose(env.margin, (0.098, 0.0196, 0.196))
     obs = np.array([[5.0, 0.0, 15.0],     # inside
-                    [9.95, 0.0, 15.0],    # speed above p99
-                    [5.0, -0.99, 15.0],   # dv below p1
+                    [9.99, 0.0, 15.0],    # speed above p99 (9.9) but within the margin
+                    [10.1, 0.0, 15.0],    # speed beyond p99 + margin
+                    [5.0, -1.0, 15.0],    # dv below p1 (-0.98) + margin (-0.9996)
                     [5.0, 0.0, 30.0],     # gap beyond the range
                     [np.nan, 0.0, 15.0]])
-    assert env.contains(obs).tolist() == [True, False, False, False, False]
-    assert env.contains(obs.reshape(5, 1, 3)).shape == (5, 1)
+    assert env.contains(obs).tolist() == [True, True, False, False, False, False]
+    assert env.contains(obs.reshape(6, 1, 3)).shape == (6, 1)
 
 
 def test_fit_ignores_nan_rows_and_refuses_no_data():
@@ -68,3 +71,4 @@ def test_shipped_policy_carries_its_envelope():
     assert env is not None
     # NGSIM is congested: nothing it knows is near highway speed
     assert 10.0 < env.high[0] < 20.0 and env.maximum[0] < 25.0
+    assert env.contains(np.array([0.0, 0.0, 5.0]))  # standing still in a queue is known
