@@ -29,10 +29,10 @@ CASES = [
     ("policy_unknown_architecture", "evaluate {tmp}/arch_unknown.pt",
      "incompatible policy contents (unknown architecture 'transformer'"),
     ("policy_weights_of_another_architecture", "run ring --policy {tmp}/arch_mlp.pt --out {tmp}/o",
-     "the weights do not fit a 'mlp' actor of hidden size 100 (the file's architecture and "
+     "the weights do not fit a 'mlp' actor of hidden size 64 (the file's architecture and "
      "weights disagree)"),
-    ("policy_weights_of_another_size", "attention {tmp}/hidden64.pt --out {tmp}/o",
-     "the weights do not fit a 'attention' actor of hidden size 64: size mismatch for"),
+    ("policy_weights_of_another_size", "attention {tmp}/hidden32.pt --out {tmp}/o",
+     "the weights do not fit a 'attention' actor of hidden size 32: size mismatch for"),
     ("policy_format_version", "evaluate {tmp}/version99.pt",
      "has policy format version 99; this atd3-sumo"),
     ("policy_not_a_torch_pickle", "zones highway --policy {tmp}/text.pt --out {tmp}/o",
@@ -108,7 +108,7 @@ def _inputs(tmp: Path, policy_path: Path) -> None:
     """Every broken file the cases name, written under ``tmp``."""
     payload = torch.load(policy_path, weights_only=True)
     for name, key, value in (("arch_unknown", "architecture", "transformer"),
-                             ("arch_mlp", "architecture", "mlp"), ("hidden64", "hidden_size", 64)):
+                             ("arch_mlp", "architecture", "mlp"), ("hidden32", "hidden_size", 32)):
         broken = copy.deepcopy(payload)
         broken["spec"][key] = value
         torch.save(broken, tmp / f"{name}.pt")
