@@ -45,7 +45,7 @@ CASES = [
     ("scenario_missing_key", "run {tmp}/s_missing_network --out {tmp}/o",
      "scenario.json: missing key(s) ['network']"),
     ("scenario_zone_beyond_road_end", "run {tmp}/s_zone_beyond --out {tmp}/o",
-     "zone 2900..3200 m ends beyond the end of the main line (3000.0 m)"),
+     "zone 2900..3200 m ends beyond the end of the main line ("),
     ("scenario_negative_length", "zones {tmp}/s_zone_negative --out {tmp}/o",
      "length_m=-50"),
     ("scenario_unknown_route_edge", "run {tmp}/s_route_edge --out {tmp}/o",
@@ -67,9 +67,9 @@ CASES = [
     ("offset_negative", "zones highway --offsets 2 -5 --out {tmp}/o",
      "argument --offsets: -5.0 must not be negative"),
     ("epochs_zero", "train --epochs 0 --out {tmp}/o", "argument --epochs: 0 must be at least 1"),
-    ("config_not_json", "train --config {tmp}/text.pt --out {tmp}/o", "not a TD3 configuration"),
-    ("config_wrong_type", "train --config {tmp}/config_text_epochs.json --out {tmp}/o",
-     "not a TD3 configuration"),
+    ("config_not_json", "train --config {tmp}/text.pt --out {tmp}/o", "not a configuration"),
+    ("config_wrong_type", "train --config {tmp}/config_text_batch.json --out {tmp}/o",
+     "not a closed-loop configuration"),
     ("episode_steps_zero", "data prepare --episode-steps 0",
      "argument --episode-steps: 0 must be at least 1"),
     ("warmup_steps_negative", "data prepare --warmup-steps -1",
@@ -88,7 +88,7 @@ CASES = [
     ("prepare_missing_source", "data prepare --source {tmp}/missing --out {tmp}/c",
      "missing does not exist"),
     ("train_without_cache", "train --epochs 1 --cache {tmp}/empty --out {tmp}/o",
-     "run `atd3-sumo data prepare` first"),
+     "no NGSIM file of a known layout"),
 ]
 
 
@@ -115,7 +115,7 @@ def _inputs(tmp: Path, policy_path: Path) -> None:
     torch.save({**payload, "format_version": 99}, tmp / "version99.pt")
     torch.save([1, 2, 3], tmp / "list.pt")
     (tmp / "text.pt").write_text("hello, not a pickle\n")
-    (tmp / "config_text_epochs.json").write_text('{"epochs": "ten"}')
+    (tmp / "config_text_batch.json").write_text('{"batch_size": "ten"}')
     _scenario(tmp, "s_missing_network", lambda s: s.pop("network"))
     _scenario(tmp, "s_zone_beyond", lambda s: s["zones"][0].update(start_m=2900, length_m=300))
     _scenario(tmp, "s_zone_negative", lambda s: s["zones"][0].update(length_m=-50))

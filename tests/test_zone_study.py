@@ -46,7 +46,10 @@ def test_grid_always_has_no_zone_and_the_papers_placement():
                                                                       "5 s"]
     highway = load_scenario("highway")
     v = placement_variant(highway, RunSpec(2.0, 1.2, 0.2, 0))
-    assert v.zones[0].end_m == pytest.approx(1940 - 2 * 22.22)
+    zone, hotspot = highway.zones[0], highway.hotspot
+    # the zone ends 2 s of driving at its own speed before the hotspot
+    assert v.zones[0].end_m == pytest.approx(hotspot.position_m - 2 * zone.speed_mps)
+    assert v.zones[0].length_m == zone.length_m
     assert v.demand_scale == 1.2 and placement_variant(highway, specs[0]).zones == ()
     for bad in (dict(seeds=()), dict(seeds=(1, 1)), dict(offsets_s=(-1.0,)),
                 dict(demand_scales=(0.0,)), dict(shares=(1.5,)),
@@ -54,7 +57,7 @@ def test_grid_always_has_no_zone_and_the_papers_placement():
         with pytest.raises(ValueError):
             StudyConfig(**bad)
     with pytest.raises(ValueError, match="section"):
-        study_sites(highway, StudyConfig(offsets_s=(60.0,)))
+        study_sites(highway, StudyConfig(offsets_s=(2.0,), section_upstream_m=100.0))
 
 
 def test_cache_key_names_what_decides_a_run():

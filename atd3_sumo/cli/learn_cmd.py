@@ -101,6 +101,7 @@ def _train(args) -> int:
             raise TypeError("the file holds no JSON object")
     except (TypeError, ValueError) as exc:  # not JSON, not an object
         raise ValueError(f"--config {args.config}: not a configuration ({exc})") from exc
+    _check_configs(args.trainer, overrides)  # before any data is read
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -128,6 +129,20 @@ def _train(args) -> int:
     print(format_metrics(metrics, "test split"))
     print(f"wrote {args.out / 'policy.pt'}, history.jsonl, metrics.json, model_card.md")
     return 0
+
+
+def _check_configs(trainer: str, overrides: dict) -> None:
+    """Raise ValueError now for a --config that a stage would refuse later."""
+    from atd3_sumo.training.closed_loop import ClosedLoopConfig
+    from atd3_sumo.training.td3 import TD3Config
+
+    both = trainer == "closed-loop+td3"
+    if trainer.startswith("closed-loop"):
+        ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(),
+                                    **(overrides.get("closed_loop", {}) if both else overrides)})
+    if trainer.endswith("td3"):
+        TD3Config.from_dict({**TD3Config().to_dict(),
+                             **(overrides.get("td3", {}) if both else overrides)})
 
 
 def _train_stages(args, overrides: dict, train, validation, stop):

@@ -87,6 +87,7 @@ def split_windows(split: str, rows: int, stride: int,
             raise FileNotFoundError(f"source {path} of the prepared cache is missing or has "
                                     "changed since: run `atd3-sumo data prepare` again")
     files = discover(paths)
-    table = _load_files(files, LoadConfig(**manifest["config"]["load"]), IngestReport(), False)
+    table = _load_files(files, LoadConfig(**manifest["config"]["load"]), IngestReport(), False,
+                        {e["path"]: e["sha256"] for e in manifest["sources"]})
     drivers = set(load_split(split, cache_dir).driver_id)
     return cut_windows(table, rows, stride, drivers)
