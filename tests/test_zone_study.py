@@ -199,10 +199,12 @@ def test_a_failing_run_is_reported_and_the_others_kept(one_worker):
 
 
 def test_cli_rejects_bad_study_input(tmp_path, capsys):
-    assert main(["zones", "highway", "--offsets", "60", "--out", str(tmp_path / "a")]) == 1
-    assert "section" in capsys.readouterr().err
-    assert main(["zones", "highway", "--seeds", "0", "--out", str(tmp_path / "b")]) == 1
-    assert main(["zones", "highway", "--duration", "30", "--out", str(tmp_path / "c")]) == 1
+    # 200 s of driving at the zone speed before the merge lies before the road's start
+    assert main(["zones", "highway", "--offsets", "200", "--out", str(tmp_path / "a")]) == 2
+    assert "before the start of the road" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # an option value out of range: argparse refuses it
+        main(["zones", "highway", "--seeds", "0", "--out", str(tmp_path / "b")])
+    assert main(["zones", "highway", "--duration", "30", "--out", str(tmp_path / "c")]) == 2
     assert "warm-up" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["zones", "highway", "--demand-scale", "0", "--out", str(tmp_path / "d")])
