@@ -22,6 +22,8 @@ prepare: $(STAMP)
 	$(VENV)/bin/atd3-sumo data prepare
 
 test: $(STAMP)
+	# the prepared cache (a cache hit after the first run), so that the golden test runs too
+	$(VENV)/bin/atd3-sumo data prepare > /dev/null
 	# every test, the slow (training, longer SUMO) ones included; a plain `pytest` skips those
 	$(PY) -m pytest -q -m 'slow or not slow'
 
