@@ -16,6 +16,7 @@ low and high are the ``bound_percentiles`` of the training observations (default
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -66,17 +67,17 @@ class TrainingEnvelope:
         return cls.fit(make_observation(episodes.speed_mps, episodes.leader_speed_mps,
                                         episodes.gap_m))
 
-    @property
+    @cached_property  # read at every SUMO step: computed once
     def low(self) -> np.ndarray:
         """Lower bound of the inside per feature, (3,)."""
         return np.asarray(self.percentiles[self.bound_percentiles[0]])
 
-    @property
+    @cached_property  # read at every SUMO step: computed once
     def high(self) -> np.ndarray:
         """Upper bound of the inside per feature, (3,)."""
         return np.asarray(self.percentiles[self.bound_percentiles[1]])
 
-    @property
+    @cached_property  # read at every SUMO step: computed once
     def margin(self) -> np.ndarray:
         """Tolerance beyond [low, high] per feature, (3,): 1 % of the central 98 % (p1..p99)
         of the training values, so that the very edge of the data counts as inside (SUMO

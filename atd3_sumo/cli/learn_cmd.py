@@ -101,13 +101,13 @@ def _train(args) -> int:
             raise TypeError("the file holds no JSON object")
     except (TypeError, ValueError) as exc:  # not JSON, not an object
         raise ValueError(f"--config {args.config}: not a configuration ({exc})") from exc
-    _check_configs(args.trainer, overrides)  # before any data is read
+    configs = _stage_configs(args, overrides)
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
     args.out.mkdir(parents=True, exist_ok=True)
     with StopRequest("training stops at its next checkpoint, keeping it") as stop:
         try:
-            policy, stages = _train_stages(args, overrides, train, validation, stop)
+            policy, stages = _train_stages(args, *configs, train, validation, stop)
         except Interrupted as exc:
             print(f"atd3-sumo train: {exc}; continue with the same command and --resume",
                   file=sys.stderr)
@@ -131,32 +131,36 @@ def _train(args) -> int:
     return 0
 
 
-def _check_configs(trainer: str, overrides: dict) -> None:
-    """Raise ValueError now for a --config that a stage would refuse later."""
+def _stage_configs(args, overrides: dict):
+    """The closed-loop config (None without that stage) and the TD3 fields (None without
+    TD3) of ``args.trainer``; a --config a stage would refuse raises ValueError here,
+    before any data is read."""
     from atd3_sumo.training.closed_loop import ClosedLoopConfig
     from atd3_sumo.training.td3 import TD3Config
 
-    both = trainer == "closed-loop+td3"
-    if trainer.startswith("closed-loop"):
-        ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(),
-                                    **(overrides.get("closed_loop", {}) if both else overrides)})
-    if trainer.endswith("td3"):
-        TD3Config.from_dict({**TD3Config().to_dict(),
-                             **(overrides.get("td3", {}) if both else overrides)})
+    both = args.trainer == "closed-loop+td3"
+    cl, td3 = None, None
+    if args.trainer.startswith("closed-loop"):
+        cl = ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(),
+                                         **(overrides.get("closed_loop", {}) if both
+                                            else overrides)})
+        if args.seed is not None:
+            cl = replace(cl, seed=args.seed)
+    if args.trainer.endswith("td3"):
+        td3 = overrides.get("td3", {}) if both else overrides
+        TD3Config.from_dict({**TD3Config().to_dict(), **td3})
+    return cl, td3
 
 
-def _train_stages(args, overrides: dict, train, validation, stop):
-    """The stages ``args.trainer`` asks for: (the final policy, [(stage, wall s), ...])."""
-    from atd3_sumo.training.closed_loop import ClosedLoopConfig, train_closed_loop, window_source
+def _train_stages(args, cl_config, td3_fields, train, validation, stop):
+    """The stages of :func:`_stage_configs`: (the final policy, [(stage, wall s), ...])."""
+    from atd3_sumo.training.closed_loop import train_closed_loop, window_source
     from atd3_sumo.training.td3 import TD3Config, train_td3, write_history
 
     policy, stages = None, []
-    both = args.trainer == "closed-loop+td3"
-    if args.trainer.startswith("closed-loop"):
-        cl = overrides.get("closed_loop", {}) if both else overrides
-        config = ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(), **cl})
-        if args.seed is not None:
-            config = replace(config, seed=args.seed)
+    both = cl_config is not None and td3_fields is not None
+    if cl_config is not None:
+        config = cl_config
         print(f"training the attention actor closed loop (seed {config.seed}, "
               f"{config.updates} updates in phases {list(config.phases)} of (rollout steps, "
               f"updates)) on {len(train)} training episodes"
@@ -178,11 +182,10 @@ def _train_stages(args, overrides: dict, train, validation, stop):
             write_history(cl_dir / "history.jsonl", result.history)
             if both:
                 policy.save(cl_dir / "policy.pt")
-    if args.trainer.endswith("td3"):
-        td = overrides.get("td3", {}) if both else overrides
+    if td3_fields is not None:
         base = (TD3Config.from_closed_loop(actor=policy.spec) if policy is not None
                 else TD3Config())
-        config = TD3Config.from_dict({**base.to_dict(), **td})
+        config = TD3Config.from_dict({**base.to_dict(), **td3_fields})
         if args.seed is not None:
             config = replace(config, seed=args.seed)
         if args.epochs is not None:

@@ -97,7 +97,8 @@ def bootstrap_rmspe(sq_err: np.ndarray, sq_obs: np.ndarray, n_resamples: int = 2
     sq_err = np.atleast_2d(sq_err)
     rng = np.random.default_rng(seed)
     pick = rng.integers(0, sq_obs.shape[0], size=(n_resamples, sq_obs.shape[0]))
-    counts = np.stack([np.bincount(p, minlength=sq_obs.shape[0]) for p in pick])  # (B, D)
+    counts = np.zeros((n_resamples, sq_obs.shape[0]))  # (B, D): draws of each driver
+    np.add.at(counts, (np.arange(n_resamples)[:, None], pick), 1.0)
     values = np.sqrt((counts @ sq_err.T) / (counts @ sq_obs)[:, None]).mean(axis=1)
     lo, hi = np.percentile(values, [2.5, 97.5])
     return float(lo), float(hi)
