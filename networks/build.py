@@ -10,6 +10,7 @@ scenario's default learned share; ``atd3-sumo run`` writes its own routes for ea
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -24,9 +25,7 @@ def netconvert_binary() -> str:
 
 
 def build(folder: Path) -> None:
-    from atd3_sumo.sumo.geometry import Corridor
-    from atd3_sumo.sumo.scenario import load_scenario, write_demand
-
+    """Build the network, then the plain-SUMO files."""
     name = folder.name
     cmd = [netconvert_binary(), "--node-files", f"{name}.nod.xml",
            "--edge-files", f"{name}.edg.xml", "--output-file", f"{name}.net.xml",
@@ -34,13 +33,32 @@ def build(folder: Path) -> None:
     if (folder / f"{name}.con.xml").exists():
         cmd += ["--connection-files", f"{name}.con.xml"]
     subprocess.run(cmd, cwd=folder, check=True)
+    write_plain_sumo(folder)
+    print(f"built {folder}")
+
+
+def write_plain_sumo(folder: Path) -> None:
+    """The scenario as a user's own SUMO scenario: default routes (the scenario's learned
+    share, learned vehicles of vType 'learned'), a .sumocfg with the settings atd3-sumo runs
+    shipped scenarios with, and an overlay (.overlay.json) of its zones, ads and hotspot.
+    `atd3-sumo run NAME.sumocfg --learned-vtype learned --overlay NAME.overlay.json` then
+    gives the same traces as `atd3-sumo run NAME` with the same seed."""
+    from atd3_sumo.sumo.geometry import Corridor
+    from atd3_sumo.sumo.overlay import overlay_of
+    from atd3_sumo.sumo.scenario import load_scenario, write_demand
+
+    name = folder.name
     scenario = load_scenario(folder)
     corridor = Corridor.of(scenario)
     write_demand(scenario, scenario.learned_share, folder / f"{name}.rou.xml",
                  scenario.duration_s, corridor.edge_length_m)
+    (folder / f"{name}.overlay.json").write_text(
+        json.dumps(overlay_of(scenario, corridor), indent=1) + "\n")
     (folder / f"{name}.sumocfg").write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
-<!-- Plain-SUMO view of scenario {name} (default learned share; learned vehicles are
-     driven by their vType's IDM here, as no controller is attached). -->
+<!-- Plain-SUMO view of scenario {name} (default learned share). In sumo-gui alone the
+     learned vehicles are driven by their vType's IDM. With the learned drivers, run it
+     through atd3-sumo, choosing vType learned and the overlay {name}.overlay.json (the
+     README's "Your own SUMO scenario" gives the command). -->
 <configuration>
     <input>
         <net-file value="{name}.net.xml"/>
@@ -55,6 +73,7 @@ def build(folder: Path) -> None:
         <step-method.ballistic value="true"/>
         <collision.action value="warn"/>
         <collision.mingap-factor value="0"/>
+        <collision.check-junctions value="true"/>
         <time-to-teleport value="-1"/>
     </processing>
     <random_number>
@@ -62,7 +81,6 @@ def build(folder: Path) -> None:
     </random_number>
 </configuration>
 """)
-    print(f"built {folder}")
 
 
 if __name__ == "__main__":

@@ -32,9 +32,10 @@ def _policy(path: str | None):
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", help=f"policy file (default: {SHIPPED_POLICY})")
     p.add_argument("--share", type=options.share, help="share of learned drivers (default: the "
-                   "scenario's)")
-    p.add_argument("--seed", type=options.seed, default=0,
-                   help="SUMO and distraction seed (default 0)")
+                   "scenario's; for a .sumocfg: a seeded share of all vehicles, drawn per "
+                   "vehicle at departure)")
+    p.add_argument("--seed", type=options.seed,
+                   help="SUMO and distraction seed (default 0; for a .sumocfg: its own seed)")
     p.add_argument("--duration", type=options.positive_float,
                    help="simulated seconds (default: the scenario's)")
     p.add_argument("--csv", action="store_true", help="traces as CSV instead of Parquet")
@@ -63,9 +64,9 @@ def _add_demand_scale(p: argparse.ArgumentParser) -> None:
 
 
 def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None,
-            demand_scale: float = 1.0) -> dict:
-    """Run a scenario (a replay scenario with its recorded leader), its flows scaled by
-    ``demand_scale``, and return its summary."""
+            demand_scale: float = 1.0, gui: bool = False) -> dict:
+    """Run a shipped-style scenario (a replay scenario with its recorded leader), its flows
+    scaled by ``demand_scale``, and return its summary."""
     from atd3_sumo.sumo.replay import ReplayHook, load_replay_episode
     from atd3_sumo.sumo.runner import run_scenario
     from atd3_sumo.sumo.scenario import load_scenario
@@ -77,7 +78,7 @@ def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = No
         cfg = replace(cfg, duration_s=hook.duration_s)
     elif episode:
         raise ValueError(f"--episode applies to replay scenarios; {scenario.name} is not one")
-    return run_scenario(scenario, policy, out, cfg, hook)
+    return run_scenario(scenario, policy, out, cfg, hook, gui=gui)
 
 
 def _print(summary: dict, out: Path) -> int:
@@ -93,9 +94,27 @@ def _print(summary: dict, out: Path) -> int:
 
 
 def cmd_run(args) -> int:
-    summary = run_one(args.scenario, _policy(args.policy), Path(args.out), _run_config(args),
-                      args.episode, args.demand_scale)
-    return _print(summary, Path(args.out))
+    from atd3_sumo.sumo.runner import run_sumocfg
+
+    cfg = _run_config(args)
+    if args.scenario.endswith(".sumocfg"):
+        if args.episode or args.demand_scale != 1.0:
+            raise ValueError("--episode and --demand-scale apply to the shipped kind of "
+                             "scenario; a .sumocfg runs with its own demand")
+        source = Path(args.scenario)
+        out = Path(args.out) if args.out else source.parent / f"{source.stem}.atd3"
+        summary = run_sumocfg(source, _policy(args.policy), out, cfg,
+                              args.learned_vtype or (), args.overlay, args.gui)
+    else:
+        if args.learned_vtype or args.overlay:
+            raise ValueError("--learned-vtype and --overlay apply to a .sumocfg; a scenario "
+                             "folder chooses its learned drivers by --share and places zones "
+                             "in its scenario.json")
+        out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).name
+        cfg = replace(cfg, seed=0 if cfg.seed is None else cfg.seed)
+        summary = run_one(args.scenario, _policy(args.policy), out, cfg, args.episode,
+                          args.demand_scale, args.gui)
+    return _print(summary, out)
 
 
 def cmd_demo(args) -> int:
@@ -149,9 +168,18 @@ def cmd_zones(args) -> int:
 def register(subparsers) -> None:
     """Add the run, demo and zones commands."""
     p = subparsers.add_parser("run", help="run a SUMO scenario headless with learned drivers")
-    p.add_argument("scenario", help="shipped scenario name (highway, ring, ngsim_replay) or a "
-                   "scenario folder / scenario.json")
-    p.add_argument("--out", required=True, help="output folder (replaced when the run is done)")
+    p.add_argument("scenario", help="your own SUMO configuration (a .sumocfg, run as it is), "
+                   "a shipped scenario name (highway, ring, ngsim_replay) or a scenario "
+                   "folder / scenario.json")
+    p.add_argument("--out", help="output folder, replaced when the run is done (default: "
+                   "runs/SCENARIO; for a .sumocfg: NAME.atd3 beside it)")
+    p.add_argument("--learned-vtype", nargs="+", metavar="ID", help=".sumocfg: every vehicle "
+                   "of these vTypes is a learned driver (also: --share, and the "
+                   'has.atd3.device param on a vType or vehicle)')
+    p.add_argument("--overlay", help=".sumocfg: JSON file of zones, ad segments and hotspot "
+                   "placed by edge (or lane) and position")
+    p.add_argument("--gui", action="store_true", help="watch the run in sumo-gui (through "
+                   "TraCI), learned vehicles coloured by attention entropy")
     p.add_argument("--episode", help="replay scenarios: NGSIM pair file to replay")
     _add_demand_scale(p)
     _common(p)

@@ -4,7 +4,8 @@ Each step (called right after ``simulationStep``, so every value read describes 
 SUMO has just reached and writes to its FCD output for the same time) runs four phases, each
 on arrays over the learned vehicles in ascending id order:
 
-1. **observe**: new learned vehicles (vType 'learned') get a slot, departed ones free
+1. **observe**: new learned vehicles (chosen at departure by a
+   :class:`~atd3_sumo.sumo.selection.LearnedSelection`) get a slot, departed ones free
    theirs; for each, read speed, lane, lane position and leader (``getLeader``'s distance +
    the follower's minGap = the bumper-to-bumper gap, as in the training data); the lane's
    edge, chainage offset, legal limit and dead-end flag come from a per-lane cache; the
@@ -14,7 +15,9 @@ on arrays over the learned vehicles in ascending id order:
 2. **decide**: every driver that is *ready* has its newest observation tested against the
    policy's training envelope (:class:`atd3_sumo.envelope.TrainingEnvelope`); the ready
    ones (inside, or all under ``envelope='allow'``) are decided by ONE ``Policy.act`` call;
-   the fail-safes (:mod:`atd3_sumo.sumo.failsafe`) bound the result;
+   the fail-safes (:mod:`atd3_sumo.sumo.failsafe`) bound the result, with the vehicle's
+   own vType parameters (maxSpeed, emergencyDecel; minGap enters the gap, decel the count of
+   hard braking);
 3. **command**: the applied acceleration is sent with ``setAcceleration(id, a, dt)`` under
    speed mode 32 (every SUMO check off, right of way inside junctions disregarded too),
    which SUMO applies exactly: v(t+dt) = v + a·dt; a driver that is not ready is handed to
@@ -31,17 +34,25 @@ Life cycle (the reason is written to the trace):
 - ``out_of_envelope``: the newest observation lies outside the training envelope; SUMO
   drives for this step (``envelope='allow'`` keeps learned control and only counts it);
 - ``invalid_action``: the actor returned NaN or inf; SUMO drives for this step;
-- a change of leader or of lane keeps the window: the driver remembers what it saw, and
-  the jump in gap and ΔV is what attention has to deal with;
-- junction-internal lanes are driven like any lane (getLeader looks across junctions);
-  their chainage is measured too, so zones and ads stay continuous there.
+- where the window breaks, it is kept: after a change of leader (a cut-in, a leader that
+  changes lane or turns off) or of lane (the driver's own lane change) the driver remembers
+  what it saw, and the jump in gap and ΔV is what attention has to deal with, as for a
+  human driver; both are counted (:attr:`LearnedDriverController.window_breaks`);
+- junction-internal lanes are driven like any lane (getLeader looks across junctions, so
+  crossing a junction breaks nothing); their chainage is measured too, so zones and ads
+  stay continuous there.
 
 Faults are survived and counted in :attr:`LearnedDriverController.faults`: a vehicle removed
 by SUMO (a collision under ``collision.action remove``) or a user is dropped, and counted
 when it leaves away from its route's end or vanishes while being read; one off the road
 (teleporting) has no row for that step (SUMO's FCD has none either); a leader that vanishes
-between the leader query and its speed read counts as no leader. A lane's legal speed is read
-once per lane (zones act through vehicle caps and the zone fail-safe, never lane speeds).
+between the leader query and its speed read counts as no leader. The legal speed of every
+lane in use is read at every step, so a variableSpeedSign or a lane speed set by the user's
+own code binds learned drivers as it binds SUMO's (the shipped scenarios' zones act through
+vehicle caps and the zone fail-safe instead, never lane speeds).
+
+Every libsumo call goes through ``sumo``, the module driving the simulation: libsumo, or
+traci for a run watched in sumo-gui (the two share one API).
 """
 
 from __future__ import annotations
@@ -59,7 +70,7 @@ from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.distraction import GlanceProcess
 from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes
 from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.scenario import LEARNED_TYPE, Scenario, zone_speed_limit_mps
+from atd3_sumo.sumo.scenario import Scenario, zone_speed_limit_mps
 from atd3_sumo.sumo.sumo_drivers import MaxSpeedCaps
 
 LEARNED_SPEED_MODE = 32
@@ -89,14 +100,17 @@ class ControllerConfig:
 
 
 class LearnedDriverController:
-    """Drives every vehicle of the 'learned' vType with one policy."""
+    """Drives the learned vehicles (registered at departure) with one policy."""
 
     def __init__(self, policy: Policy, scenario: Scenario, corridor: Corridor,
                  caps: MaxSpeedCaps, seed: int, dt_s: float = 0.1,
-                 config: ControllerConfig | None = None):
+                 config: ControllerConfig | None = None, sumo=None):
         if abs(policy.dt_s - dt_s) > 1e-9:
             raise ValueError(f"the policy was trained at {policy.dt_s} s steps, the "
                              f"simulation steps {dt_s} s")
+        if sumo is None:
+            import libsumo as sumo
+        self.sumo = sumo
         self.policy = policy
         self.scenario = scenario
         self.corridor = corridor
@@ -109,6 +123,10 @@ class LearnedDriverController:
         """Faults survived: removed_vehicles (arrived away from their route's end),
         vanished_vehicles (gone while being read), off_road_vehicle_steps (teleporting),
         leader_vanished."""
+        self.window_breaks: Counter = Counter()
+        """Observations after which the window was kept across a break: leader_changes
+        (another leader than the step before), lane_changes (another lane of the same
+        edge)."""
         # per-slot state; a vehicle keeps its slot from departure to arrival
         self._slot: dict[str, int] = {}
         self._free: list[int] = []
@@ -129,6 +147,9 @@ class LearnedDriverController:
             "filled": np.zeros(capacity, np.int64),
             "min_gap_m": np.zeros(capacity),
             "decel_mps2": np.zeros(capacity),
+            "emergency_decel_mps2": np.zeros(capacity),
+            "max_speed_mps": np.zeros(capacity),
+            "last_leader": np.full(capacity, "", dtype=object),
             "learned_mode": np.zeros(capacity, bool),
             "glance_left": np.zeros(capacity, np.int64),
             "last_lane": np.full(capacity, -1, np.int64),
@@ -150,9 +171,9 @@ class LearnedDriverController:
         return list(self._ids)
 
     def register(self, vehicle: str) -> None:
-        """Start tracking a learned vehicle (idempotent)."""
-        import libsumo
-
+        """Start tracking a learned vehicle (idempotent); its vType's parameters are read
+        now, before any zone cap changes its maximum speed."""
+        v = self.sumo.vehicle
         if vehicle in self._slot:
             return
         if not self._free:
@@ -161,12 +182,15 @@ class LearnedDriverController:
         self._slot[vehicle] = s
         self.window[s] = 0.0
         self.filled[s] = 0
-        self.min_gap_m[s] = libsumo.vehicle.getMinGap(vehicle)
-        self.decel_mps2[s] = libsumo.vehicle.getDecel(vehicle)
+        self.min_gap_m[s] = v.getMinGap(vehicle)
+        self.decel_mps2[s] = v.getDecel(vehicle)
+        self.emergency_decel_mps2[s] = v.getEmergencyDecel(vehicle)
+        self.max_speed_mps[s] = v.getMaxSpeed(vehicle)
         self.learned_mode[s] = False
         self.glance_left[s] = 0
         self.last_lane[s] = -1
-        self._route_end[vehicle] = libsumo.vehicle.getRoute(vehicle)[-1]
+        self.last_leader[s] = ""
+        self._route_end[vehicle] = v.getRoute(vehicle)[-1]
         bisect.insort(self._ids, vehicle)
         self._order = None
 
@@ -190,16 +214,15 @@ class LearnedDriverController:
         self.window[s, -len(obs):] = obs
         self.filled[s] = len(obs)
 
-    def _sync(self) -> None:
-        import libsumo
-
-        for vid in libsumo.simulation.getArrivedIDList():
+    def sync(self, arrived, learned_departed) -> None:
+        """Forget the vehicles that arrived in the last step and register the learned ones
+        that departed in it."""
+        for vid in arrived:
             if vid in self._slot and not self._at_route_end(vid):
                 self.faults["removed_vehicles"] += 1
             self.forget(vid)
-        for vid in libsumo.simulation.getDepartedIDList():
-            if libsumo.vehicle.getTypeID(vid) == LEARNED_TYPE:
-                self.register(vid)
+        for vid in learned_departed:
+            self.register(vid)
 
     def _at_route_end(self, vehicle: str) -> bool:
         """Whether a vehicle that arrived was last seen about to leave its route's last
@@ -223,17 +246,16 @@ class LearnedDriverController:
 
     def _lane(self, lane: str) -> int:
         """Code of a lane, reading its edge, limit and chainage offset the first time."""
-        import libsumo
-
+        lanes = self.sumo.lane
         code = len(self._lane_code)
-        edge = libsumo.lane.getEdgeID(lane)
+        edge = lanes.getEdgeID(lane)
         start = self.corridor.edge_start_m.get(edge)
         cols = self._lane_cols
         cols["lane"].append(lane)
         cols["edge"].append(edge)
         cols["start_m"].append(math.nan if start is None else start)
-        cols["max_mps"].append(libsumo.lane.getMaxSpeed(lane))
-        cols["length_m"].append(libsumo.lane.getLength(lane))
+        cols["max_mps"].append(lanes.getMaxSpeed(lane))
+        cols["length_m"].append(lanes.getLength(lane))
         cols["dead_end"].append(lane in self.corridor.dead_end_lanes)
         self._lanes = {**{k: np.asarray(cols[k], dtype=object) for k in ("lane", "edge")},
                        **{k: np.asarray(cols[k]) for k in ("start_m", "max_mps", "length_m",
@@ -244,11 +266,10 @@ class LearnedDriverController:
     # -- one step ---------------------------------------------------------------------
 
     def step(self, time_s: float) -> dict:
-        """Observe, decide and command every learned driver; returns this step's columns:
-        the trace columns (:mod:`atd3_sumo.sumo.outputs`) plus ``in_envelope`` (int8: 1
-        inside, 0 outside, -1 not a decision) and ``hard_braking`` (a learned decision
-        braking harder than the vehicle type's ``decel``)."""
-        self._sync()
+        """Observe, decide and command every learned driver (after :meth:`sync`); returns
+        this step's columns: the trace columns (:mod:`atd3_sumo.sumo.outputs`) plus
+        ``in_envelope`` (int8: 1 inside, 0 outside, -1 not a decision) and ``hard_braking``
+        (a learned decision braking harder than the vehicle type's ``decel``)."""
         obs = self._observe()
         ready, reason = self._readiness(obs)
         decision = self._decide(obs, ready, reason)
@@ -257,9 +278,8 @@ class LearnedDriverController:
 
     def _observe(self) -> dict:
         """Read every learned vehicle and push the new observations into the windows."""
-        import libsumo
-
-        v = libsumo.vehicle
+        sumo = self.sumo
+        v = sumo.vehicle
         ids, slots = self._order_arrays()
         n = len(ids)
         speed, pos = np.empty(n), np.empty(n)
@@ -276,7 +296,7 @@ class LearnedDriverController:
                 lane = get_lane(vid)
                 pos[i] = get_pos(vid)
                 lead = get_leader(vid, look) if lane else None
-            except libsumo.TraCIException:  # removed by SUMO or a user since the last step
+            except sumo.TraCIException:  # removed by SUMO or a user since the last step
                 keep[i] = False
                 self.faults["vanished_vehicles"] += 1
                 self.forget(vid)
@@ -290,21 +310,26 @@ class LearnedDriverController:
             if lead and lead[0]:
                 try:
                     leader_speed[i] = get_speed(lead[0])
-                except libsumo.TraCIException:
+                except sumo.TraCIException:
                     self.faults["leader_vanished"] += 1
                     continue
                 leader[i], dist[i] = lead[0], lead[1]
         if not keep.all():
             ids, slots, speed, pos, dist, leader_speed, code, leader = (
                 a[keep] for a in (ids, slots, speed, pos, dist, leader_speed, code, leader))
-        self.last_lane[slots], self.last_pos_m[slots], self.last_speed_mps[slots] = \
-            code, pos, speed
         gap = dist + self.min_gap_m[slots]
         has_leader = gap <= look  # getLeader may look further than asked; NaN: none
         gap[~has_leader] = np.nan
         leader_speed[~has_leader] = np.nan
         leader[~has_leader] = ""
+        self._count_breaks(slots, code, leader)
+        self.last_lane[slots], self.last_pos_m[slots], self.last_speed_mps[slots] = \
+            code, pos, speed
+        self.last_leader[slots] = leader
         if len(ids):
+            used = np.unique(code)  # legal speeds now (a variableSpeedSign changes them)
+            self._lanes["max_mps"][used] = [sumo.lane.getMaxSpeed(lane)
+                                            for lane in self._lanes["lane"][used]]
             lane_info = {k: a[code] for k, a in self._lanes.items()}
         else:
             lane_info = {"lane": leader, "edge": leader, "start_m": pos, "max_mps": pos,
@@ -325,6 +350,18 @@ class LearnedDriverController:
                 "glancing": glancing, "edge": lane_info["edge"], "lane": lane_info["lane"],
                 "lane_limit_mps": lane_info["max_mps"], "dead_end": lane_info["dead_end"],
                 "zone_limit_mps": zone_speed_limit_mps(self.scenario.zones, chainage)}
+
+    def _count_breaks(self, slots, code, leader) -> None:
+        """Count the windows kept across a change of leader or of lane since last step."""
+        seen = self.last_lane[slots] >= 0
+        prev_leader = self.last_leader[slots]
+        self.window_breaks["leader_changes"] += int(np.count_nonzero(
+            seen & (prev_leader != "") & (leader != "") & (prev_leader != leader)))
+        if seen.any():
+            edges = self._lanes["edge"]
+            before, now = self.last_lane[slots][seen], code[seen]
+            self.window_breaks["lane_changes"] += int(np.count_nonzero(
+                (before != now) & (edges[before] == edges[now])))
 
     def _glance(self, slots, chainage, speed) -> np.ndarray:
         """Advance the glance state; draws in ascending id order (reproducible)."""
@@ -370,10 +407,14 @@ class LearnedDriverController:
                 valid &= np.isfinite(out.attention).all(axis=1)
             reason[k[~valid]] = "invalid_action"
             k, accel = k[valid], out.accel_mps2[valid]
+            slots = obs["slots"][k]
             a, why = apply_failsafes(accel, obs["speed_mps"][k], obs["gap_m"][k],
-                                     obs["leader_speed_mps"][k], obs["lane_limit_mps"][k],
+                                     obs["leader_speed_mps"][k],
+                                     np.minimum(obs["lane_limit_mps"][k],
+                                                self.max_speed_mps[slots]),
                                      obs["zone_limit_mps"][k], self.dt_s,
-                                     self.config.failsafe)
+                                     self.config.failsafe,
+                                     self.emergency_decel_mps2[slots])
             commanded[k], applied[k], reason[k] = accel, a, why
             if out.attention is not None:
                 beta[k] = out.attention[valid]
@@ -385,9 +426,7 @@ class LearnedDriverController:
     def _command(self, obs: dict, ready: np.ndarray, applied: np.ndarray) -> None:
         """Send the learned accelerations; hand the others to SUMO; zone caps where SUMO
         may drive."""
-        import libsumo
-
-        v = libsumo.vehicle
+        v = self.sumo.vehicle
         ids, slots = obs["ids"], obs["slots"]
         mode = self.learned_mode[slots]
         for i in np.flatnonzero(ready & ~mode):

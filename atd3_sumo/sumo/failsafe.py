@@ -10,7 +10,8 @@ unchanged unless one of the upper bounds below is tighter:
   upstream, its speed inside);
 - ``safe_speed``: keep v(t+dt) <= the speed from which the follower can still stop behind
   its leader if the leader brakes at ``emergency_decel_mps2`` (Gipps' safe speed with a
-  reaction time of one step).
+  reaction time of one step); the follower brakes at that rate too, or at its own vType's
+  emergencyDecel if that is weaker.
 
 Limits are not emergencies, so a limit bound never asks for more than ``limit_decel_mps2``
 of braking; the safe speed may ask for up to ``emergency_decel_mps2``. A stopped car does not
@@ -42,16 +43,29 @@ class FailSafeConfig:
     """Whether learned drivers keep to the lane's legal speed limit."""
 
 
-def safe_speed_mps(gap_m, leader_speed_mps, dt_s: float, cfg: FailSafeConfig) -> np.ndarray:
-    """Highest speed from which the follower stops ``safe_gap_m`` behind a braking leader."""
-    b = cfg.emergency_decel_mps2
+def safe_speed_mps(gap_m, leader_speed_mps, dt_s: float, cfg: FailSafeConfig,
+                   follower_decel_mps2=None) -> np.ndarray:
+    """Highest speed v from which the follower, braking at b_f after one step, stops
+    ``safe_gap_m`` behind a leader braking at b_l = ``emergency_decel_mps2``:
+    v·dt + v²/(2 b_f) = room + v_l²/(2 b_l). b_f = b_l unless ``follower_decel_mps2`` (per
+    follower, m/s²) is weaker."""
+    b_l = cfg.emergency_decel_mps2
+    b_f = b_l if follower_decel_mps2 is None else np.minimum(follower_decel_mps2, b_l)
     room = np.maximum(np.asarray(gap_m) - cfg.safe_gap_m, 0.0)
-    return -b * dt_s + np.sqrt((b * dt_s) ** 2 + np.asarray(leader_speed_mps) ** 2 + 2 * b * room)
+    # (b_f / b_l) is exactly 1 when both brake alike: the same floats as b_f = b_l
+    leader_term = (b_f / b_l) * np.asarray(leader_speed_mps) ** 2
+    return -b_f * dt_s + np.sqrt((b_f * dt_s) ** 2 + leader_term + 2 * b_f * room)
 
 
 def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_mps,
-                    zone_limit_mps, dt_s: float, cfg: FailSafeConfig):
-    """Bound commanded accelerations (B,); returns (applied (B,), reason (B,) str, '' = none)."""
+                    zone_limit_mps, dt_s: float, cfg: FailSafeConfig,
+                    emergency_decel_mps2=None):
+    """Bound commanded accelerations (B,); returns (applied (B,), reason (B,) str, '' = none).
+    ``lane_limit_mps``: the legal limit (or the vehicle's maxSpeed, if lower);
+    ``emergency_decel_mps2``: each vehicle's own strongest braking (its vType's
+    emergencyDecel), which caps the fail-safe's; None = ``cfg.emergency_decel_mps2``."""
+    b = cfg.emergency_decel_mps2 if emergency_decel_mps2 is None else \
+        np.minimum(emergency_decel_mps2, cfg.emergency_decel_mps2)
     v = np.asarray(speed_mps, dtype=np.float64)
     lane = np.asarray(lane_limit_mps, dtype=np.float64)
     if not cfg.obey_speed_limit:
@@ -60,8 +74,8 @@ def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_m
         np.maximum((lane - v) / dt_s, -cfg.limit_decel_mps2),
         np.maximum((np.asarray(zone_limit_mps, dtype=np.float64) - v) / dt_s,
                    -cfg.limit_decel_mps2),
-        np.maximum((safe_speed_mps(gap_m, leader_speed_mps, dt_s, cfg) - v) / dt_s,
-                   -cfg.emergency_decel_mps2),
+        np.maximum((safe_speed_mps(gap_m, leader_speed_mps, dt_s, cfg,
+                                   emergency_decel_mps2) - v) / dt_s, -b),
     ])
     cmd = np.asarray(accel_mps2, dtype=np.float64)
     tightest = bounds.argmin(axis=0)

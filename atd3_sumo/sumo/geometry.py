@@ -27,8 +27,9 @@ class Corridor:
     total_m: float
     """Length of the whole main line, m (a ring's circumference)."""
     dead_end_lanes: frozenset
-    """Lanes without any outgoing connection on an edge that is not a route's last edge
-    (acceleration lanes): there, SUMO's lane-change model must move the vehicle over."""
+    """Lanes without any outgoing connection on an edge that has some (acceleration lanes,
+    lanes that end before a junction): there, SUMO's lane-change model must move the vehicle
+    over. An edge without any continuation is where routes end, not a dead end."""
 
     def at(self, edge_id: str, lane_pos_m: float) -> float:
         """Chainage of a lane position, or NaN off the main line."""
@@ -63,11 +64,10 @@ class Corridor:
                 internal = via.rsplit("_", 1)[0]
                 starts[internal] = offset
                 offset += net.getLane(via).getLength()
-        last_edges = {spec["edges"][-1] for spec in scenario.routes.values()}
         dead_ends = frozenset(
-            lane.getID() for e in net.getEdges(False) if e.getID() not in last_edges
+            lane.getID() for e in net.getEdges(False) if e.getOutgoing()
             for lane in e.getLanes() if not lane.getOutgoing())
-        _check_chainages(scenario, offset)
+        check_chainages(scenario, offset)
         return cls(starts, lengths, offset, dead_ends)
 
     def in_any(self, x_m: float, spans) -> bool:
@@ -96,7 +96,7 @@ def _check_edges(scenario: Scenario, net) -> None:
                                     "which are not connected")
 
 
-def _check_chainages(scenario: Scenario, total_m: float) -> None:
+def check_chainages(scenario: Scenario, total_m: float) -> None:
     """Zones, ad segments and the hotspot lie on the main line (0 .. total_m)."""
     spans = [(f"zone {z.start_m:g}..{z.end_m:g} m", z.end_m) for z in scenario.zones]
     spans += [(f"ad segment {a.start_m:g}..{a.end_m:g} m", a.end_m) for a in scenario.ad_segments]

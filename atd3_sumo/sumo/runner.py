@@ -1,8 +1,12 @@
-"""Run a scenario headless with libsumo and write its outputs into a folder.
+"""Run a scenario headless with libsumo and write its outputs into a folder: a shipped
+scenario (:func:`run_scenario`), or a user's own .sumocfg as it is (:func:`run_sumocfg`:
+the configuration's options are honoured, its own outputs are written where it says, and
+the summary states the collision settings in force).
 
-SUMO runs with: 0.1 s steps (the policy's), ``--step-method.ballistic`` (position moves by
-the trapezoid of the speeds, as in the replay physics), a seed always, collisions detected
-on physical contact only (``--collision.mingap-factor 0``, junctions too) and handled as
+A shipped scenario's SUMO runs with: 0.1 s steps (the policy's), ``--step-method.ballistic``
+(position moves by the trapezoid of the speeds, as in the replay physics), a seed always,
+collisions detected on physical contact only (``--collision.mingap-factor 0``, junctions too)
+and handled as
 ``RunConfig.collision_action`` says (default ``warn``: kept, so no teleport or removal hides
 one), jam teleports off (by default), an SSM device on every vehicle (TTC, DRAC, PET).
 Faults are survived and counted in the summary: teleports, vehicles removed mid-run,
@@ -25,26 +29,24 @@ import signal
 import tempfile
 import threading
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 
-from atd3_sumo.observation import FEATURES
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.controller import ControllerConfig, LearnedDriverController
 from atd3_sumo.sumo.geometry import Corridor
+from atd3_sumo.sumo.learned_drivers import LearnedDrivers
 from atd3_sumo.sumo.outputs import (
     COLLISION_COLUMNS,
     CsvToParquet,
-    RunTally,
-    TraceWriter,
-    collision_record,
     emergency_braking_warnings,
     fcd_schema,
     read_ssm_conflicts,
     ssm_summary,
 )
 from atd3_sumo.sumo.scenario import LEARNED_TYPE, Scenario, write_demand
-from atd3_sumo.sumo.sumo_drivers import MaxSpeedCaps, SumoDriverEffects
 from atd3_sumo.torch_threads import one_torch_thread
 
 DT_S = 0.1
@@ -83,8 +85,9 @@ COLLISION_ACTIONS = ("none", "warn", "teleport", "remove")
 class RunConfig:
     """One headless run."""
 
-    seed: int = 0
-    """SUMO's and the glance processes' seed."""
+    seed: int | None = 0
+    """SUMO's and the glance processes' seed; None (a user's .sumocfg only): the
+    configuration's own."""
     share: float | None = None
     """Share of learned drivers among inserted vehicles; None = the scenario's default."""
     duration_s: float | None = None
@@ -126,40 +129,59 @@ class StepHook:
         """Called after step k, before the controller observes it."""
 
 
+def output_options(staging: Path, ssm: SSMConfig, taken=frozenset()) -> list[str]:
+    """atd3-sumo's SUMO outputs, written into ``staging``; an output the user's own
+    configuration sets (an option in ``taken``) is left to it."""
+    opts = []
+    if "fcd-output" not in taken:
+        # FCD as CSV, converted to Parquet as it grows (SUMO's own Parquet writer keeps the
+        # whole file in memory); 6 decimals keep float32 precision
+        opts += ["--fcd-output", str(staging / FCD_CSV), "--precision", "6"]
+    if "collision-output" not in taken:
+        opts += ["--collision-output", str(staging / "collisions.xml")]
+    if not any(o.startswith("device.ssm.") for o in taken):
+        opts += ["--device.ssm.probability", "1", "--device.ssm.deterministic", "true",
+                 "--device.ssm.measures", "TTC DRAC PET",
+                 "--device.ssm.thresholds", f"{ssm.ttc_threshold_s} {ssm.drac_threshold_mps2} "
+                                            f"{ssm.pet_threshold_s}",
+                 "--device.ssm.range", str(ssm.range_m), "--device.ssm.trajectories", "false",
+                 "--device.ssm.file", str(staging / "ssm.xml")]
+    if not taken & {"log", "message-log", "error-log"}:
+        opts += ["--message-log", str(staging / SUMO_LOG), "--error-log",
+                 str(staging / SUMO_LOG)]
+    return opts + ["--no-step-log", "true", "--duration-log.disable", "true"]
+
+
 def sumo_command(scenario: Scenario, demand: Path, staging: Path, cfg: RunConfig,
                  duration_s: float) -> list[str]:
-    """The SUMO command line of a run."""
-    s = cfg.ssm
+    """The SUMO command line of a shipped scenario's run."""
     return [
         "sumo", "--net-file", str(scenario.net_path), "--route-files", str(demand),
         "--begin", "0", "--end", str(duration_s), "--step-length", str(DT_S),
         "--step-method.ballistic", "true", "--seed", str(int(cfg.seed)),
         "--collision.action", cfg.collision_action, "--collision.mingap-factor", "0",
-        "--collision.check-junctions", "true", "--collision-output",
-        str(staging / "collisions.xml"), "--time-to-teleport", str(cfg.time_to_teleport_s),
-        # FCD as CSV, converted to Parquet as it grows (SUMO's own Parquet writer keeps the
-        # whole file in memory); 6 decimals keep float32 precision
-        "--fcd-output", str(staging / FCD_CSV), "--precision", "6",
-        "--device.ssm.probability", "1", "--device.ssm.deterministic", "true",
-        "--device.ssm.measures", "TTC DRAC PET",
-        "--device.ssm.thresholds", f"{s.ttc_threshold_s} {s.drac_threshold_mps2} "
-                                   f"{s.pet_threshold_s}",
-        "--device.ssm.range", str(s.range_m), "--device.ssm.trajectories", "false",
-        "--device.ssm.file", str(staging / "ssm.xml"),
-        "--no-step-log", "true", "--duration-log.disable", "true",
-        "--message-log", str(staging / "sumo.log"), "--error-log", str(staging / "sumo.log"),
+        "--collision.check-junctions", "true", "--time-to-teleport", str(cfg.time_to_teleport_s),
+        *output_options(staging, cfg.ssm),
     ]
 
 
 FCD_CSV = "fcd.csv"
 """SUMO's FCD output while the run goes (removed once converted to fcd.parquet)."""
+SUMO_LOG = "sumo.log"
+"""SUMO's message and error log of a run."""
 
 
 def run_scenario(scenario: Scenario, policy: Policy, out_dir: str | Path,
-                 cfg: RunConfig | None = None, hook: StepHook | None = None) -> dict:
+                 cfg: RunConfig | None = None, hook: StepHook | None = None,
+                 gui: bool = False) -> dict:
     """Run, write traces.parquet, fcd.parquet, ssm.xml, ssm_conflicts.csv, collisions.xml,
-    collisions.csv and summary.json into ``out_dir``; returns the summary. SIGINT/SIGTERM
-    end the run after the current step; the summary then says ``"interrupted": true``."""
+    collisions.csv, learned_vehicles.csv and summary.json into ``out_dir``; returns the
+    summary. SIGINT/SIGTERM end the run after the current step; the summary then says
+    ``"interrupted": true``. ``gui``: watch it in sumo-gui (not with a hook, which drives
+    libsumo itself)."""
+    if gui and hook is not None:
+        raise ValueError(f"scenario {scenario.name} drives SUMO through libsumo from a hook "
+                         "(a replayed recording) and cannot be watched in sumo-gui")
     cfg = cfg or RunConfig()
     hook = hook or StepHook()
     share = scenario.learned_share if cfg.share is None else float(cfg.share)
@@ -168,14 +190,102 @@ def run_scenario(scenario: Scenario, policy: Policy, out_dir: str | Path,
     duration = scenario.duration_s if cfg.duration_s is None else float(cfg.duration_s)
     if not duration > 0:
         raise ValueError(f"duration {duration} s must be positive")
-    libsumo = require_libsumo()
+    if cfg.seed is None:
+        raise ValueError("a shipped scenario's run needs a seed")
+
+    def setup(staging: Path) -> Launch:
+        demand = write_demand(scenario, share, staging / "demand.rou.xml", duration,
+                              Corridor.of(scenario).edge_length_m)
+        return Launch(sumo_command(scenario, demand, staging, cfg, duration) + hook.sumo_args(),
+                      int(round(duration / DT_S)), vtypes=(LEARNED_TYPE,), share=None,
+                      device_param=False, marked_ids=frozenset(), gui=gui)
+
+    return _run(setup, scenario, policy, out_dir, cfg, hook, {"scenario": scenario.name},
+                {"learned_share_requested": share})
+
+
+@dataclass(frozen=True)
+class Launch:
+    """How one run starts SUMO and chooses its learned drivers."""
+
+    command: list
+    """SUMO's command line."""
+    steps: int | None
+    """Steps to run; None: until every vehicle has left."""
+    vtypes: tuple = ()
+    """vTypes whose vehicles are learned."""
+    share: float | None = None
+    """Seeded share of the other vehicles that are learned."""
+    device_param: bool = True
+    """Whether has.atd3.device marks learned drivers."""
+    marked_ids: frozenset = frozenset()
+    """Vehicle and flow ids marked with has.atd3.device in the route files."""
+    taken: frozenset = frozenset()
+    """Output options the user's configuration sets itself (left to it)."""
+    gui: bool = False
+    """Run in sumo-gui through TraCI, learned vehicles coloured by attention entropy."""
+
+
+def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
+                cfg: RunConfig | None = None, vtypes=(), overlay: str | Path | None = None,
+                gui: bool = False) -> dict:
+    """Run a user's own SUMO configuration as it is, with learned drivers chosen by
+    ``vtypes``, ``cfg.share`` and the has.atd3.device parameter; zones, ads and a hotspot
+    from ``overlay``. The configuration's own outputs are written where it says; atd3-sumo's
+    (as for :func:`run_scenario`) into ``out_dir``. ``cfg.seed`` None keeps the
+    configuration's seed; ``cfg.duration_s`` sets the end (begin + duration)."""
+    from atd3_sumo.sumo.overlay import apply_overlay, bare_scenario
+    from atd3_sumo.sumo.sumocfg import read_sumocfg, scan_routes
+
+    cfg = cfg or RunConfig()
+    sumocfg = read_sumocfg(config_path)
+    sumocfg.check_step_length(policy.dt_s)
+    vtypes = tuple(vtypes)
+    scan = scan_routes(sumocfg.files("route-files") + sumocfg.files("additional-files"))
+    scan.check_selected(vtypes, str(sumocfg.path))
+    if not vtypes and cfg.share is None and not (scan.device_ids or scan.device_vtypes):
+        raise ValueError(f"{sumocfg.path}: no learned drivers chosen: pass --learned-vtype, "
+                         "--share, or mark vTypes or vehicles with <param "
+                         'key="has.atd3.device" value="true"/>')
+    net = sumocfg.files("net-file")[0]
+    end = sumocfg.end_s if cfg.duration_s is None else sumocfg.begin_s + cfg.duration_s
+    scenario = bare_scenario(sumocfg.path.stem, net, math.inf if end is None
+                             else end - sumocfg.begin_s, f"SUMO configuration {sumocfg.path}")
+    if overlay is not None:
+        scenario = apply_overlay(scenario, overlay)
+    taken = frozenset(sumocfg.options)
+
+    def setup(staging: Path) -> Launch:
+        command = ["sumo", "-c", str(sumocfg.path), *output_options(staging, cfg.ssm, taken)]
+        if cfg.seed is not None:
+            command += ["--seed", str(int(cfg.seed))]
+        if cfg.duration_s is not None:
+            command += ["--end", str(end)]
+        steps = None if end is None else int(round((end - sumocfg.begin_s) / DT_S))
+        return Launch(command, steps, vtypes=vtypes, share=cfg.share,
+                      marked_ids=scan.device_ids, taken=taken, gui=gui)
+
+    return _run(setup, scenario, policy, out_dir, cfg, StepHook(),
+                {"scenario": str(sumocfg.path)},
+                {"learned_share_requested": cfg.share,
+                 "selection": {"vtypes": list(vtypes), "share": cfg.share,
+                               "device_param": "has.atd3.device"},
+                 "outputs_left_to_the_configuration": sorted(
+                     o for o in taken if o.endswith("-output") or o.startswith("device.ssm.")
+                     or o in ("log", "message-log", "error-log"))})
+
+
+def _run(setup, scenario: Scenario, policy: Policy, out_dir, cfg: RunConfig,
+         hook: StepHook, head: dict, tail: dict) -> dict:
+    """Stage, simulate, move into place (see the module docstring); the summary is
+    ``head``, the simulation's, ``tail``."""
     out_dir = Path(out_dir).resolve()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.partial-"))
     try:
         with StopSignals() as stop:
-            summary = _simulate(libsumo, scenario, policy, staging, cfg, hook, share,
-                                duration, stop)
+            summary = {**head, **_simulate(setup(staging), scenario, policy, staging, cfg,
+                                           hook, stop), **tail}
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         _replace_dir(staging, out_dir)
     finally:
@@ -218,103 +328,105 @@ def _replace_dir(new: Path, target: Path) -> None:
         shutil.rmtree(old)
 
 
-def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration, stop) -> dict:
-    corridor = Corridor.of(scenario)
-    demand = write_demand(scenario, share, staging / "demand.rou.xml", duration,
-                          corridor.edge_length_m)
-    caps = MaxSpeedCaps(scenario.zones)
-    steps = int(round(duration / DT_S))
-    traces = TraceWriter(staging / "traces", policy.history_steps, cfg.csv)
-    fcd = CsvToParquet(staging / FCD_CSV, staging / "fcd.parquet", fcd_schema())
-    tally = RunTally()
-    collisions, departed, learned, teleports, completed = [], 0, 0, 0, 0
+def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
+              cfg: RunConfig, hook: StepHook, stop: StopSignals) -> dict:
+    command = launch.command
+    if launch.gui:
+        import traci as sumo
+
+        from atd3_sumo.sumo.gui import gui_command
+
+        command = gui_command(command)
+    else:
+        sumo = require_libsumo()
+    fcd = None if "fcd-output" in launch.taken else \
+        CsvToParquet(staging / FCD_CSV, staging / "fcd.parquet", fcd_schema())
+    seed = cfg.seed
+    completed = 0
     with one_torch_thread():
-        libsumo.start(sumo_command(scenario, demand, staging, cfg, duration) + hook.sumo_args())
+        _start(sumo, command, staging)
         wall0 = time.perf_counter()
         try:
-            controller = LearnedDriverController(policy, scenario, corridor, caps,
-                                                 seed=cfg.seed * 2 + 1, dt_s=DT_S,
-                                                 config=cfg.controller)
-            effects = SumoDriverEffects(scenario, corridor, caps, DT_S, seed=cfg.seed * 2 + 2)
+            if seed is None:
+                seed = int(sumo.simulation.getOption("seed"))
+            collision = _collision_settings(sumo)
+            colour = None
+            if launch.gui:
+                from atd3_sumo.sumo.gui import attention_colours
+
+                colour = partial(attention_colours, history_steps=policy.history_steps)
+            drivers = LearnedDrivers(policy, launch.vtypes, launch.share, seed=seed,
+                                     scenario=scenario, traces_dir=staging, csv=cfg.csv,
+                                     config=cfg.controller, sumo=sumo,
+                                     device_param=launch.device_param,
+                                     marked_ids=launch.marked_ids, colour=colour)
             from tqdm import tqdm
 
-            for k in tqdm(range(steps), desc=f"{scenario.name}", unit="step",
-                          disable=not cfg.progress, mininterval=1.0):
+            bar = tqdm(total=launch.steps, desc=f"{scenario.name}", unit="step",
+                       disable=not cfg.progress, mininterval=1.0)
+            k = 0
+            while launch.steps is None or k < launch.steps:
+                if launch.steps is None and sumo.simulation.getMinExpectedNumber() == 0:
+                    break
                 hook.before_step(k)
-                libsumo.simulationStep()
-                # getTime() has moved on to the next step; FCD labels this state a step earlier
-                t = round(libsumo.simulation.getTime() - DT_S, 6)
-                for vid in libsumo.simulation.getDepartedIDList():
-                    departed += 1
-                    learned += libsumo.vehicle.getTypeID(vid) == LEARNED_TYPE
-                teleports += libsumo.simulation.getStartingTeleportNumber()
-                hook.after_step(k, controller)
-                effects.step()
-                cols = controller.step(t)
-                tally.add(cols)
-                traces.append(cols)
-                collisions += [collision_record(c, t) for c in libsumo.simulation.getCollisions()]
-                completed = k + 1
-                if completed % cfg.block_steps == 0:
+                try:
+                    sumo.simulationStep()
+                except sumo.FatalTraCIError:  # the sumo-gui window was closed
+                    stop.signal = signal.SIGTERM
+                    break
+                hook.after_step(k, drivers.controller)
+                drivers.step()
+                completed = k = k + 1
+                bar.update()
+                if fcd is not None and completed % cfg.block_steps == 0:
                     fcd.pump()
                 if stop.signal is not None:
                     break
+            bar.close()
             wall = time.perf_counter() - wall0
         finally:
-            libsumo.close()
+            try:
+                sumo.close()
+            except Exception:  # noqa: BLE001 - a closed sumo-gui has nothing left to close
+                if not launch.gui:
+                    raise
     finalize0 = time.perf_counter()
-    traces.close()
-    fcd.pump(final=True)
-    (staging / FCD_CSV).unlink(missing_ok=True)
-    conflicts = read_ssm_conflicts(staging / "ssm.xml")
-    conflicts.to_csv(staging / "ssm_conflicts.csv", index=False)
+    drivers.close()
+    if fcd is not None:
+        fcd.pump(final=True)
+        (staging / FCD_CSV).unlink(missing_ok=True)
+    s = cfg.ssm
+    if (staging / "ssm.xml").is_file():
+        conflicts = read_ssm_conflicts(staging / "ssm.xml")
+        conflicts.to_csv(staging / "ssm_conflicts.csv", index=False)
+        ssm = ssm_summary(conflicts, s.ttc_threshold_s, s.drac_threshold_mps2,
+                          s.pet_threshold_s)
+    else:
+        ssm = "the configuration's own SSM device (its own file)"
     import pandas as pd
 
-    coll = pd.DataFrame(collisions, columns=list(COLLISION_COLUMNS))
-    coll.to_csv(staging / "collisions.csv", index=False)
+    pd.DataFrame(drivers.collisions, columns=list(COLLISION_COLUMNS)).to_csv(
+        staging / "collisions.csv", index=False)
+    drivers.learned_vehicles().to_csv(staging / "learned_vehicles.csv", index=False)
     finalize = time.perf_counter() - finalize0
-    pairs = {tuple(sorted((c["collider"], c["victim"]))) for c in collisions}
-    learned_pairs = {tuple(sorted((c["collider"], c["victim"]))) for c in collisions
-                     if LEARNED_TYPE in (c["collider_type"], c["victim_type"])}
-    s = cfg.ssm
+    steps = launch.steps if launch.steps is not None else completed
+    run = drivers.summary()
+    run["emergency_braking"] = {
+        "sumo_warnings": emergency_braking_warnings(staging / SUMO_LOG),
+        **run["emergency_braking"]}
     return {
-        "scenario": scenario.name,
         "policy": {k: policy.metadata.get(k) for k in ("name", "data_digest", "trained")
                    if k in policy.metadata} | {"architecture": policy.spec.architecture,
                                                "history_steps": policy.history_steps},
-        "seed": cfg.seed,
-        "duration_s": duration,
+        "seed": seed,
+        "duration_s": steps * DT_S,
         "steps": steps,
         "completed_steps": completed,
         "interrupted": stop.signal is not None,
-        "vehicles": departed,
-        "learned_vehicles": learned,
-        "learned_share_requested": share,
-        "learned_share_realised": learned / departed if departed else None,
-        "learned_vehicle_steps": tally.vehicle_steps,
-        "learned_control_steps": tally.learned_control_steps,
-        "max_learned_at_once": tally.max_at_once,
-        **tally.reasons(),
-        "envelope": envelope_summary(policy, cfg.controller.envelope, tally),
-        "glances": {"learned": controller.glances.glances_started,
-                    "sumo": effects.glances.glances_started},
-        "collision_action": cfg.collision_action,
-        "collisions": len(pairs),
-        "collisions_involving_learned": len(learned_pairs),
-        "emergency_braking": {
-            "sumo_warnings": emergency_braking_warnings(staging / "sumo.log"),
-            "learned_braking_beyond_decel_vehicle_steps": tally.hard_braking_steps,
-            "learned_braking_beyond_decel_events": tally.hard_braking_events,
-        },
-        "faults": {"teleports": teleports,
-                   **{k: int(controller.faults.get(k, 0)) for k in
-                      ("removed_vehicles", "vanished_vehicles", "off_road_vehicle_steps",
-                       "leader_vanished")},
-                   "invalid_action_vehicle_steps":
-                       tally.reason_steps.get("invalid_action", 0)},
-        "ssm": ssm_summary(conflicts, s.ttc_threshold_s, s.drac_threshold_mps2,
-                           s.pet_threshold_s),
-        "trace_rows": traces.table.rows,
+        **run,
+        "collision_action": collision["action"],
+        "collision_definition": collision,
+        "ssm": ssm,
         "wall_time_s": wall,
         "output_finalize_s": finalize,
         "real_time_factor": completed * DT_S / wall if wall > 0 else None,
@@ -322,23 +434,31 @@ def _simulate(libsumo, scenario, policy, staging, cfg, hook, share, duration, st
     }
 
 
-def envelope_summary(policy: Policy, mode: str, tally: RunTally) -> dict:
-    """What was in force about the training envelope, and how many learned decisions fell
-    inside it. ``decisions_tested`` are the decisions of warmed-up drivers with a leader;
-    under 'handover' the ones outside were driven by SUMO (reason out_of_envelope), under
-    'allow' the learned driver kept them."""
-    env = policy.envelope
-    if env is None:
-        return {"in_force": "no envelope", "decisions_tested": 0}
-    tested, inside = tally.decisions_tested, tally.decisions_inside
-    return {
-        "in_force": mode,
-        "features": list(FEATURES),
-        "low": [float(x) for x in env.low],
-        "high": [float(x) for x in env.high],
-        "bound_percentiles": list(env.bound_percentiles),
-        "decisions_tested": tested,
-        "decisions_inside": inside,
-        "decisions_outside": tested - inside,
-        "share_inside": inside / tested if tested else None,
-    }
+def _start(sumo, command: list, staging: Path) -> None:
+    """Start SUMO; a configuration that does not load raises ValueError with SUMO's own
+    message."""
+    try:
+        sumo.start(command)
+    except (sumo.TraCIException, sumo.FatalTraCIError) as exc:
+        log = staging / SUMO_LOG
+        said = log.read_text(errors="replace").strip() if log.is_file() else ""
+        raise ValueError(f"SUMO could not load the simulation: {said or exc}") from exc
+
+
+def _collision_settings(sumo) -> dict:
+    """The collision options in force; warns once when they would count the tight gaps of
+    NGSIM-like queues as collisions."""
+    get = sumo.simulation.getOption
+    settings = {"action": get("collision.action"),
+                "mingap_factor": float(get("collision.mingap-factor")),
+                "check_junctions": get("collision.check-junctions") == "true",
+                "time_to_teleport_s": float(get("time-to-teleport"))}
+    if settings["mingap_factor"] != 0:
+        warnings.warn(
+            f"collision.mingap-factor is {get('collision.mingap-factor')}: SUMO counts a "
+            "collision whenever a gap falls below that fraction of the follower's minGap (a "
+            "negative value: the vType's collisionMinGapFactor, 1 by default). Real drivers "
+            "in NGSIM queues keep gaps under a typical minGap of 2.5 m, so learned drivers' "
+            "normal tight gaps may count as collisions; <collision.mingap-factor value=\"0\"/> "
+            "counts physical contact only", stacklevel=2)
+    return settings

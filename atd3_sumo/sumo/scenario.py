@@ -179,7 +179,8 @@ class Scenario:
         return replace(self, zones=tuple(zones))
 
 
-def _build(cls, d: dict, where: str):
+def build_entry(cls, d: dict, where: str):
+    """A dataclass from a JSON object, with errors naming ``where`` and the bad key."""
     if not isinstance(d, dict):
         raise ScenarioError(f"{where}: expected an object, got {d!r}")
     names = {f.name for f in fields(cls)}
@@ -216,31 +217,37 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
                         f"scenario.json; shipped scenarios: {shipped}")
 
 
+def read_json_object(path: Path, what: str) -> dict:
+    """A JSON file whose top level is an object; ScenarioError naming ``what`` otherwise."""
+    try:
+        raw = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(f"{what} is not valid JSON: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{what}: the top level must be an object")
+    return raw
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """Read and check a scenario description; raises ScenarioError saying what is wrong."""
     path = resolve_scenario_path(name_or_path)
-    try:
-        raw = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ScenarioError(f"{path} is not valid JSON: {exc}") from exc
-    if not isinstance(raw, dict):
-        raise ScenarioError(f"{path}: the top level must be an object")
+    raw = read_json_object(path, str(path))
     where = str(path)
     d = dict(raw)
     try:
-        d["flows"] = tuple(_build(Flow, f, f"{where}: flows") for f in d.get("flows", []))
-        d["initial_vehicles"] = tuple(_build(PlacedVehicles, v, f"{where}: initial_vehicles")
+        d["flows"] = tuple(build_entry(Flow, f, f"{where}: flows") for f in d.get("flows", []))
+        d["initial_vehicles"] = tuple(build_entry(PlacedVehicles, v, f"{where}: initial_vehicles")
                                       for v in d.get("initial_vehicles", []))
-        d["zones"] = tuple(_build(DecelerationZone, z, f"{where}: zones")
+        d["zones"] = tuple(build_entry(DecelerationZone, z, f"{where}: zones")
                            for z in d.get("zones", []))
-        d["ad_segments"] = tuple(_build(AdSegment, a, f"{where}: ad_segments")
+        d["ad_segments"] = tuple(build_entry(AdSegment, a, f"{where}: ad_segments")
                                  for a in d.get("ad_segments", []))
         if d.get("hotspot") is not None:
-            d["hotspot"] = _build(Hotspot, d["hotspot"], f"{where}: hotspot")
+            d["hotspot"] = build_entry(Hotspot, d["hotspot"], f"{where}: hotspot")
         d["mainline"] = tuple(d.get("mainline", ()))
     except AttributeError as exc:  # a list of non-objects
         raise ScenarioError(f"{where}: malformed entry ({exc})") from exc
-    scenario = _build(Scenario, {**d, "directory": path.parent}, where)
+    scenario = build_entry(Scenario, {**d, "directory": path.parent}, where)
     check_scenario(scenario)
     return scenario
 

@@ -1,13 +1,14 @@
 """Scenario effects on vehicles that SUMO's own car-following model moves.
 
-That is every vehicle of the 'sumo' vType, and a learned vehicle whenever the controller
-has handed it to SUMO (warm-up, no leader, acceleration lane):
+That is every vehicle that is not a learned driver, and a learned vehicle whenever the
+controller has handed it to SUMO (warm-up, no leader, acceleration lane):
 
 - deceleration zones: the vehicle's maximum speed is capped at the zone limit (with its
   braking envelope upstream, :func:`~atd3_sumo.sumo.scenario.zone_speed_limit_mps`) and
   restored once it has passed; SUMO's model then brakes within its own ``decel``;
-- ad segments ('sumo' vType only): glances lower the driverstate awareness
-  (:mod:`atd3_sumo.sumo.distraction`).
+- ad segments (SUMO-driven vehicles only, and only those that carry SUMO's driverstate
+  device, as the shipped scenarios' 'sumo' vType does): glances lower the driverstate
+  awareness (:mod:`atd3_sumo.sumo.distraction`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import math
 
 from atd3_sumo.sumo.distraction import GLANCE_AWARENESS, GlanceProcess
 from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.scenario import SUMO_TYPE, Scenario, zone_speed_limit_mps
+from atd3_sumo.sumo.scenario import Scenario, zone_speed_limit_mps
 
 AWARENESS_PARAM = "device.driverstate.awareness"
 
@@ -24,7 +25,10 @@ AWARENESS_PARAM = "device.driverstate.awareness"
 class MaxSpeedCaps:
     """Zone caps on vehicles' maximum speed, set only when they change."""
 
-    def __init__(self, zones):
+    def __init__(self, zones, sumo=None):
+        if sumo is None:
+            import libsumo as sumo
+        self.sumo = sumo
         self.zones = tuple(zones)
         self._original: dict[str, float] = {}
         self._current: dict[str, float] = {}
@@ -41,8 +45,7 @@ class MaxSpeedCaps:
     def apply(self, vehicle: str, limit: float) -> None:
         """Cap (or release) one vehicle under the zone limit ``limit`` (m/s) at its place: a
         no-op where no zone limit applies (inf) and the vehicle is not capped."""
-        import libsumo
-
+        libsumo = self.sumo
         original = self._original.get(vehicle)
         if original is None:
             if math.isinf(limit):
@@ -65,10 +68,11 @@ class MaxSpeedCaps:
 
 
 class SumoDriverEffects:
-    """Applies zones and ad-segment glances to 'sumo' vehicles each step."""
+    """Applies zones and ad-segment glances to SUMO-driven vehicles each step."""
 
     def __init__(self, scenario: Scenario, corridor: Corridor, caps: MaxSpeedCaps,
-                 dt_s: float, seed: int):
+                 dt_s: float, seed: int, sumo=None):
+        self.sumo = caps.sumo if sumo is None else sumo
         self.corridor = corridor
         self.caps = caps
         self.glances = GlanceProcess(scenario.ad_segments, dt_s, seed)
@@ -83,16 +87,23 @@ class SumoDriverEffects:
             if any(start < hi and start + corridor.edge_length_m[e] > lo for lo, hi in spans))
         self._seen: set[str] = set()
         self._sumo_ids: set[str] = set()
+        self._distractible: set[str] = set()
+
+    def sync(self, arrived, sumo_departed) -> None:
+        """Forget the vehicles that arrived in the last step; track the SUMO-driven ones
+        that departed in it (those with a driverstate device can be distracted)."""
+        self._sumo_ids.difference_update(arrived)
+        self._distractible.difference_update(arrived)
+        self._sumo_ids.update(sumo_departed)
+        if self.glances.segments:
+            get = self.sumo.vehicle.getParameter
+            self._distractible.update(v for v in sumo_departed
+                                      if get(v, "has.driverstate.device") == "true")
 
     def step(self) -> None:
-        """Update every 'sumo' vehicle on the scanned edges."""
-        import libsumo
-
+        """Update every SUMO-driven vehicle on the scanned edges."""
+        libsumo = self.sumo
         v = libsumo.vehicle
-        # The type is read at departure: a capped vehicle's type id changes to 'sumo@<id>'.
-        self._sumo_ids.update(vid for vid in libsumo.simulation.getDepartedIDList()
-                              if v.getTypeID(vid) == SUMO_TYPE)
-        self._sumo_ids.difference_update(libsumo.simulation.getArrivedIDList())
         present = {vid for edge in self.edges for vid in libsumo.edge.getLastStepVehicleIDs(edge)
                    if vid in self._sumo_ids}
         for vid in sorted(present | self._seen):
@@ -102,8 +113,8 @@ class SumoDriverEffects:
                 x = self.corridor.at(v.getRoadID(vid), v.getLanePosition(vid))
             try:
                 self.caps.update(vid, x)
-                glancing = self.glances.update(vid, x, v.getSpeed(vid)) if vid in present \
-                    else False
+                glancing = self.glances.update(vid, x, v.getSpeed(vid)) \
+                    if vid in present and vid in self._distractible else False
                 if self._aware.get(vid, True) == glancing:
                     v.setParameter(vid, AWARENESS_PARAM,
                                    str(GLANCE_AWARENESS if glancing else 1.0))

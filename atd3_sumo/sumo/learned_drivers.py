@@ -1,0 +1,236 @@
+"""Learned drivers in a SUMO simulation that the caller steps: the public API for users who
+already drive SUMO from Python (libsumo or TraCI), and the piece ``atd3-sumo run`` itself
+uses at every step.
+
+    import libsumo
+    from atd3_sumo.policy_file import load_policy
+    from atd3_sumo.sumo.learned_drivers import LearnedDrivers
+
+    libsumo.start(["sumo", "-c", "motorway.sumocfg"])          # step length 0.1 s
+    drivers = LearnedDrivers(load_policy("policies/atd3_ngsim.pt"), vtypes=["car"])
+    while libsumo.simulation.getMinExpectedNumber() > 0:
+        libsumo.simulationStep()
+        drivers.step()
+    traces, summary = drivers.traces(), drivers.summary()     # a DataFrame, a dict
+    libsumo.close()
+
+Learned drivers are chosen at departure (:class:`~atd3_sumo.sumo.selection.LearnedSelection`:
+by vType, by the ``has.atd3.device`` parameter, or by a seeded share); each one's own vType
+parameters feed the fail-safes and the hand-over to SUMO. :meth:`LearnedDrivers.step` runs
+the controller (:mod:`atd3_sumo.sumo.controller`) and streams one trace row per learned
+vehicle (:mod:`atd3_sumo.sumo.outputs`): to ``traces_dir`` if given, else to a temporary
+folder that :meth:`LearnedDrivers.traces` reads back.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tempfile
+from collections import Counter
+from pathlib import Path
+
+from atd3_sumo.observation import FEATURES
+from atd3_sumo.policy_file import Policy
+from atd3_sumo.sumo.controller import ControllerConfig, LearnedDriverController
+from atd3_sumo.sumo.geometry import Corridor
+from atd3_sumo.sumo.outputs import RunTally, TraceWriter, collision_record
+from atd3_sumo.sumo.overlay import apply_overlay, bare_scenario
+from atd3_sumo.sumo.scenario import Scenario
+from atd3_sumo.sumo.selection import LearnedSelection
+from atd3_sumo.sumo.sumo_drivers import MaxSpeedCaps, SumoDriverEffects
+from atd3_sumo.sumo.sumocfg import POLICY_STEP_HINT, SumoConfigError, scan_routes
+
+LEARNED_VEHICLE_COLUMNS = ("vehicle", "vtype", "selected_by", "depart_s")
+"""Columns of :meth:`LearnedDrivers.learned_vehicles`."""
+
+
+class LearnedDrivers:
+    """Learned drivers for the simulation that ``sumo`` (libsumo, default, or traci) runs;
+    call :meth:`step` after every ``simulationStep()``."""
+
+    def __init__(self, policy: Policy, vtypes=(), share: float | None = None, *,
+                 seed: int = 0, overlay: str | Path | None = None,
+                 scenario: Scenario | None = None, traces_dir: str | Path | None = None,
+                 csv: bool = False, config: ControllerConfig | None = None, sumo=None,
+                 device_param: bool = True, marked_ids=None, colour=None,
+                 block_steps: int = 200):
+        """``vtypes`` / ``share`` / ``device_param``: which vehicles are learned (see
+        LearnedSelection; ``seed`` seeds the share draw and the glance processes);
+        ``overlay``: zones, ad segments and hotspot on the user's network
+        (:mod:`atd3_sumo.sumo.overlay`), or ``scenario``: a shipped scenario's layout;
+        ``traces_dir``: folder for ``traces.parquet`` (or ``.csv``); ``marked_ids``:
+        vehicle and flow ids marked with the device parameter in the route files (None:
+        scanned from the simulation's route and additional files); ``colour``: a function
+        (entropies) -> RGBA rows, to colour learned vehicles each step (sumo-gui)."""
+        if sumo is None:
+            import libsumo as sumo
+        self.sumo = sumo
+        self.dt_s = float(sumo.simulation.getDeltaT())
+        if not math.isclose(self.dt_s, policy.dt_s, rel_tol=0, abs_tol=1e-9):
+            cfg = sumo.simulation.getOption("configuration-file") or "the configuration"
+            raise SumoConfigError(
+                f"the simulation steps {self.dt_s:g} s, but the policy decides every "
+                f"{policy.dt_s:g} s: " + POLICY_STEP_HINT.format(path=cfg))
+        self.policy = policy
+        self.selection = LearnedSelection(tuple(vtypes), share, seed, device_param)
+        defined = set(sumo.vehicletype.getIDList())
+        for t in self.selection.vtypes:
+            if t not in defined:
+                raise SumoConfigError(f"vType {t!r} is not defined in the simulation "
+                                      f"(defined: {sorted(defined)})")
+        if scenario is None:
+            net = sumo.simulation.getOption("net-file")
+            scenario = bare_scenario(Path(net).stem, Path(net), math.inf,
+                                     "the user's own SUMO configuration")
+            if overlay is not None:
+                scenario = apply_overlay(scenario, overlay)
+        elif overlay is not None:
+            raise ValueError("give an overlay or a scenario, not both")
+        self.scenario = scenario
+        if marked_ids is None:
+            marked_ids = scan_routes(_option_files(sumo, "route-files")
+                                     + _option_files(sumo, "additional-files")).device_ids \
+                if device_param else frozenset()
+        self.marked_ids = frozenset(marked_ids)
+        self.corridor = Corridor.of(scenario)
+        self.caps = MaxSpeedCaps(scenario.zones, sumo)
+        self.controller = LearnedDriverController(policy, scenario, self.corridor, self.caps,
+                                                  seed=seed * 2 + 1, dt_s=self.dt_s,
+                                                  config=config, sumo=sumo)
+        self.effects = SumoDriverEffects(scenario, self.corridor, self.caps, self.dt_s,
+                                         seed=seed * 2 + 2, sumo=sumo)
+        self._own_dir = None
+        if traces_dir is None:
+            self._own_dir = Path(tempfile.mkdtemp(prefix="atd3-traces-"))
+            traces_dir = self._own_dir
+        self.writer = TraceWriter(Path(traces_dir) / "traces", policy.history_steps, csv,
+                                  block_steps)
+        self.tally = RunTally()
+        self.colour = colour
+        self.vehicles = 0
+        """Vehicles that have departed so far."""
+        self.teleports = 0
+        """Teleports SUMO started so far."""
+        self.collisions: list[dict] = []
+        """Every collision SUMO reported (:data:`atd3_sumo.sumo.outputs.COLLISION_COLUMNS`)."""
+        self._learned: list[tuple] = []
+        self._learned_ids: set[str] = set()
+
+    def step(self) -> dict:
+        """Observe, decide and command every learned driver for the state SUMO has just
+        reached; returns this step's trace columns (see LearnedDriverController.step)."""
+        sumo = self.sumo
+        # getTime() has moved on to the next step; FCD labels this state a step earlier
+        t = round(sumo.simulation.getTime() - self.dt_s, 6)
+        departed = sumo.simulation.getDepartedIDList()
+        arrived = sumo.simulation.getArrivedIDList()
+        self.vehicles += len(departed)
+        learned, others = [], []
+        for vid in departed:
+            why = self.selection.reason(sumo, vid, self.marked_ids)
+            if why:
+                learned.append(vid)
+                self._learned.append((vid, sumo.vehicle.getTypeID(vid), why, t))
+                self._learned_ids.add(vid)
+            else:
+                others.append(vid)
+        self.teleports += sumo.simulation.getStartingTeleportNumber()
+        self.controller.sync(arrived, learned)
+        self.effects.sync(arrived, others)
+        self.effects.step()
+        cols = self.controller.step(t)
+        self.tally.add(cols)
+        self.writer.append(cols)
+        self.collisions += [collision_record(c, t) for c in sumo.simulation.getCollisions()]
+        if self.colour is not None and len(cols["vehicle"]):
+            for vid, rgba in zip(cols["vehicle"].tolist(),
+                                 self.colour(cols["attention_entropy"]), strict=True):
+                sumo.vehicle.setColor(vid, rgba)
+        return cols
+
+    def learned_vehicles(self):
+        """Every learned driver so far: vehicle, vtype, selected_by ('vtype', 'device' or
+        'share'), depart_s (a DataFrame)."""
+        import pandas as pd
+
+        return pd.DataFrame(self._learned, columns=list(LEARNED_VEHICLE_COLUMNS))
+
+    def close(self) -> Path:
+        """Finish the trace file (idempotent); returns its path."""
+        self.writer.close()
+        return self.writer.path
+
+    def traces(self):
+        """The whole trace as a DataFrame (finishes the trace file first)."""
+        import pandas as pd
+
+        path = self.close()
+        return pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
+
+    def summary(self) -> dict:
+        """What the run did so far: vehicles, learned drivers and how they were chosen,
+        control and hand-overs, the envelope, glances, collisions, faults, window breaks."""
+        tally, departed = self.tally, self.vehicles
+        learned = len(self._learned)
+        pairs = {tuple(sorted((c["collider"], c["victim"]))) for c in self.collisions}
+        learned_pairs = {p for p in pairs if self._learned_ids.intersection(p)}
+        controller = self.controller
+        return {
+            "vehicles": departed,
+            "learned_vehicles": learned,
+            "learned_selected_by": dict(Counter(r[2] for r in self._learned)),
+            "learned_share_realised": learned / departed if departed else None,
+            "learned_vehicle_steps": tally.vehicle_steps,
+            "learned_control_steps": tally.learned_control_steps,
+            "max_learned_at_once": tally.max_at_once,
+            **tally.reasons(),
+            "envelope": envelope_summary(self.policy, controller.config.envelope, tally),
+            "window_breaks": {k: int(controller.window_breaks.get(k, 0))
+                              for k in ("leader_changes", "lane_changes")},
+            "glances": {"learned": controller.glances.glances_started,
+                        "sumo": self.effects.glances.glances_started},
+            "collisions": len(pairs),
+            "collisions_involving_learned": len(learned_pairs),
+            "emergency_braking": {
+                "learned_braking_beyond_decel_vehicle_steps": tally.hard_braking_steps,
+                "learned_braking_beyond_decel_events": tally.hard_braking_events},
+            "faults": {"teleports": self.teleports,
+                       **{k: int(controller.faults.get(k, 0)) for k in
+                          ("removed_vehicles", "vanished_vehicles", "off_road_vehicle_steps",
+                           "leader_vanished")},
+                       "invalid_action_vehicle_steps":
+                           tally.reason_steps.get("invalid_action", 0)},
+            "trace_rows": self.writer.table.rows,
+        }
+
+    def __del__(self):
+        if getattr(self, "_own_dir", None) is not None:
+            shutil.rmtree(self._own_dir, ignore_errors=True)
+
+
+def _option_files(sumo, option: str) -> list[Path]:
+    """The files a SUMO option of the running simulation names."""
+    return [Path(p) for p in sumo.simulation.getOption(option).replace(",", " ").split()]
+
+
+def envelope_summary(policy: Policy, mode: str, tally: RunTally) -> dict:
+    """What was in force about the training envelope, and how many learned decisions fell
+    inside it. ``decisions_tested`` are the decisions of warmed-up drivers with a leader;
+    under 'handover' the ones outside were driven by SUMO (reason out_of_envelope), under
+    'allow' the learned driver kept them."""
+    env = policy.envelope
+    if env is None:
+        return {"in_force": "no envelope", "decisions_tested": 0}
+    tested, inside = tally.decisions_tested, tally.decisions_inside
+    return {
+        "in_force": mode,
+        "features": list(FEATURES),
+        "low": [float(x) for x in env.low],
+        "high": [float(x) for x in env.high],
+        "bound_percentiles": list(env.bound_percentiles),
+        "decisions_tested": tested,
+        "decisions_inside": inside,
+        "decisions_outside": tested - inside,
+        "share_inside": inside / tested if tested else None,
+    }
