@@ -118,7 +118,7 @@ def _edge_of(item, net, where: str) -> str:
     if "lane" in item:
         try:
             return net.getLane(str(item["lane"])).getEdge().getID()
-        except (KeyError, ValueError) as exc:
+        except (KeyError, ValueError, IndexError) as exc:
             raise ScenarioError(f"{where}: lane {item['lane']!r} is not in the network") from exc
     if not net.hasEdge(str(item["edge"])):
         raise ScenarioError(f"{where}: edge {item['edge']!r} is not in the network")

@@ -24,12 +24,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 import time
 import warnings
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
@@ -436,13 +439,34 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
 
 def _start(sumo, command: list, staging: Path) -> None:
     """Start SUMO; a configuration that does not load raises ValueError with SUMO's own
-    message."""
+    message (which libsumo prints on the process's stderr before its logs are open)."""
+    said = staging / "sumo_start.err"
     try:
-        sumo.start(command)
+        with _stderr_to(said):
+            sumo.start(command)
     except (sumo.TraCIException, sumo.FatalTraCIError) as exc:
         log = staging / SUMO_LOG
-        said = log.read_text(errors="replace").strip() if log.is_file() else ""
-        raise ValueError(f"SUMO could not load the simulation: {said or exc}") from exc
+        text = "\n".join(p.read_text(errors="replace").strip() for p in (said, log)
+                         if p.is_file()).strip()
+        raise ValueError(f"SUMO could not load the simulation: {text or exc}") from exc
+    finally:
+        if said.is_file():
+            sys.stderr.write(said.read_text(errors="replace"))  # warnings stay visible
+            said.unlink()
+
+
+@contextmanager
+def _stderr_to(path: Path):
+    """Within the block, file descriptor 2 (C++ code's stderr too) writes into ``path``."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with path.open("wb") as f:
+        os.dup2(f.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
 
 
 def _collision_settings(sumo) -> dict:
