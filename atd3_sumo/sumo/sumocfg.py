@@ -122,6 +122,9 @@ class RouteScan:
     def check_selected(self, vtypes, where: str) -> None:
         """Every selected vType exists and some vehicle uses it."""
         for t in vtypes:
+            if t in self.distributions:
+                raise SumoConfigError(f"{where}: {t!r} is a vTypeDistribution: name its member "
+                                      f"vTypes ({', '.join(self.distributions[t])})")
             if t not in self.vtypes and t != "DEFAULT_VEHTYPE":
                 raise SumoConfigError(f"{where}: vType {t!r} is not defined in its route or "
                                       f"additional files (defined: {sorted(self.vtypes)})")
