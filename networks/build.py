@@ -18,16 +18,12 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 
-def netconvert_binary() -> str:
-    import sumo
-
-    return str(Path(sumo.SUMO_HOME) / "bin" / "netconvert")
-
-
 def build(folder: Path) -> None:
     """Build the network, then the plain-SUMO files."""
     name = folder.name
-    cmd = [netconvert_binary(), "--node-files", f"{name}.nod.xml",
+    from atd3_sumo.sumo.binaries import sumo_binary
+
+    cmd = [sumo_binary("netconvert"), "--node-files", f"{name}.nod.xml",
            "--edge-files", f"{name}.edg.xml", "--output-file", f"{name}.net.xml",
            "--no-turnarounds", "true", "--offset.disable-normalization", "true"]
     if (folder / f"{name}.con.xml").exists():

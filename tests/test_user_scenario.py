@@ -16,6 +16,7 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
+from atd3_sumo.sumo.binaries import sumo_binary
 from atd3_sumo.sumo.gui import FOCUSED_RGBA, SPREAD_RGBA, SUMO_DRIVEN_RGBA, attention_colours
 from atd3_sumo.sumo.scenario import NETWORKS_DIR
 from atd3_sumo.sumo.selection import LearnedSelection, share_draw
@@ -88,14 +89,12 @@ def _config(folder: Path, step_length: float = 0.1, net: str = "ramps.net.xml",
 @pytest.fixture(scope="module")
 def ramps(tmp_path_factory) -> Path:
     """The motorway folder, built with netconvert; returns its .sumocfg."""
-    import sumo
-
     d = tmp_path_factory.mktemp("ramps")
     for name, text in (("ramps.nod.xml", NODES), ("ramps.edg.xml", EDGES),
                        ("ramps.con.xml", CONNECTIONS), ("ramps.rou.xml", ROUTES),
                        ("vss.add.xml", VSS)):
         (d / name).write_text(text)
-    subprocess.run([str(Path(sumo.SUMO_HOME) / "bin" / "netconvert"), "-n", "ramps.nod.xml",
+    subprocess.run([sumo_binary("netconvert"), "-n", "ramps.nod.xml",
                     "-e", "ramps.edg.xml", "-x", "ramps.con.xml", "-o", "ramps.net.xml",
                     "--no-turnarounds", "true"], cwd=d, check=True, capture_output=True)
     return _config(d)
@@ -303,3 +302,35 @@ def test_gui_command_and_its_errors(monkeypatch, tmp_path):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(RuntimeError, match="needs a display"):
         gui_command(["sumo"])
+
+
+@pytest.mark.sumo
+def test_api_through_traci_gives_libsumos_traces(ramps, policy):
+    """The sumo-gui path drives SUMO through TraCI: with the plain sumo binary the same
+    loop gives the same traces as through libsumo (colouring on, as in sumo-gui)."""
+    from functools import partial
+
+    import libsumo
+    import traci
+
+    from atd3_sumo.sumo.learned_drivers import LearnedDrivers
+
+    traces = {}
+    for name, sumo in (("libsumo", libsumo), ("traci", traci)):
+        sumo.start([sumo_binary("sumo"), "-c", str(ramps), "--end", "30", "--no-step-log",
+                    "true"])
+        try:
+            drivers = LearnedDrivers(policy, vtypes=["car"], seed=7, sumo=sumo,
+                                     colour=partial(attention_colours, history_steps=10))
+            while sumo.simulation.getTime() < 30.0 - 1e-9:
+                sumo.simulationStep()
+                drivers.step()
+            if name == "traci":
+                vid = drivers.controller.vehicles[0]
+                assert sumo.vehicle.getColor(vid) in {*attention_colours(
+                    np.linspace(0, math.log(10), 200), 10), SUMO_DRIVEN_RGBA}
+        finally:
+            sumo.close()
+        traces[name] = drivers.traces()
+    assert len(traces["libsumo"]) > 100
+    pd.testing.assert_frame_equal(traces["libsumo"], traces["traci"])

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
-from pathlib import Path
 
 import numpy as np
+
+from atd3_sumo.sumo.binaries import sumo_binary
 
 FOCUSED_RGBA = (220, 30, 30, 255)
 """Colour of entropy 0 (all attention on one observation)."""
@@ -36,24 +36,7 @@ def sumo_gui_binary() -> str:
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise RuntimeError("--gui needs a display (neither DISPLAY nor WAYLAND_DISPLAY is "
                            "set): run on a desktop, or over `ssh -X`, or drop --gui")
-    candidates = []
-    try:
-        import sumo
-
-        candidates.append(Path(sumo.SUMO_HOME) / "bin" / "sumo-gui")
-    except ImportError:
-        pass
-    if os.environ.get("SUMO_HOME"):
-        candidates.append(Path(os.environ["SUMO_HOME"]) / "bin" / "sumo-gui")
-    on_path = shutil.which("sumo-gui")
-    if on_path:
-        candidates.append(Path(on_path))
-    for c in candidates:
-        if c.is_file() and os.access(c, os.X_OK):
-            return str(c)
-    raise RuntimeError("--gui needs the sumo-gui binary, which was not found (looked in: "
-                       f"{', '.join(map(str, candidates)) or 'nothing: no SUMO_HOME'}): "
-                       "`pip install eclipse-sumo` ships it")
+    return sumo_binary("sumo-gui")
 
 
 def gui_command(command: list) -> list:

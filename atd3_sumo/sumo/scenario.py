@@ -125,7 +125,9 @@ class PlacedVehicles:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A scenario as read from its ``scenario.json``."""
+    """A scenario as read from its ``scenario.json``; or the layout of a user's own .sumocfg
+    (:mod:`atd3_sumo.sumo.overlay`: its network, corridor, zones, ads and hotspot, with the
+    demand and vTypes left in the user's own files, so routes, vtypes and flows are empty)."""
 
     name: str
     """Short name, the folder's name."""
