@@ -65,9 +65,9 @@ def test_dict_refuses_other_features():
 
 
 def test_shipped_policy_carries_its_envelope():
-    from atd3_sumo.data.paths import REPO_ROOT
+    from atd3_sumo.shipped import POLICY_PATH
 
-    env = load_policy(REPO_ROOT / "policies" / "atd3_ngsim.pt").envelope
+    env = load_policy(POLICY_PATH).envelope
     assert env is not None
     # NGSIM is congested: nothing it knows is near highway speed
     assert 10.0 < env.high[0] < 20.0 and env.maximum[0] < 25.0

@@ -7,11 +7,12 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
-from atd3_sumo.data.paths import REPO_ROOT, default_source_dir
+from atd3_sumo.data.paths import default_source_dir
 from atd3_sumo.data.prepare import load_split, prepare
 from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.observation import warmup_steps
 from atd3_sumo.policy_file import load_policy
+from atd3_sumo.shipped import POLICY_PATH
 
 NGSIM = default_source_dir()
 pytestmark = pytest.mark.skipif(not NGSIM.is_dir(), reason=f"no NGSIM data at {NGSIM}")
@@ -116,7 +117,7 @@ def test_evaluate_prepares_the_cache_on_first_use_and_scores_short_events(tmp_pa
         (src / f.name).write_bytes(f.read_bytes())
     monkeypatch.setenv("ATD3_NGSIM_DIR", str(src))
     out = tmp_path / "short.json"
-    args = ["evaluate", str(REPO_ROOT / "policies" / "atd3_ngsim.pt"), "--cache",
+    args = ["evaluate", str(POLICY_PATH), "--cache",
             str(tmp_path / "cache"), "--split", "train", "--json", str(out)]
     assert main([*args, "--episode-steps", "140"]) == 0
     assert "preparing them first" in capsys.readouterr().out

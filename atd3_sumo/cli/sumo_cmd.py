@@ -9,11 +9,10 @@ from dataclasses import replace
 from pathlib import Path
 
 from atd3_sumo.cli import options
+from atd3_sumo.shipped import POLICY_PATH as SHIPPED_POLICY
 from atd3_sumo.sumo.controller import ENVELOPE_MODES
-from atd3_sumo.sumo.scenario import NETWORKS_DIR
 from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S
 
-SHIPPED_POLICY = NETWORKS_DIR.parent / "policies" / "atd3_ngsim.pt"
 DEMO_SCENARIO = "highway"
 
 
@@ -158,7 +157,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=cmd_run)
 
     p = subparsers.add_parser("demo", help="the shipped policy on the shipped highway scenario")
-    p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument("--seed", type=options.seed, default=0, help="seed (default 0)")
     _envelope_option(p)
     _add_demand_scale(p)

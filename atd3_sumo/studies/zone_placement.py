@@ -30,6 +30,7 @@ import pandas as pd
 
 from atd3_sumo import __version__
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.shipped import PACKAGE_DIR
 from atd3_sumo.studies.paired_stats import BootstrapConfig
 from atd3_sumo.studies.ray_runs import Outcome, ParallelConfig, ResultCache, run_all
 from atd3_sumo.studies.zone_measures import (
@@ -47,10 +48,12 @@ from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S, PAPER_OFFSET_S, placed_zone
 
 NO_ZONE = "no zone"
 """Label of the reference placement."""
-PACKAGE_DIR = Path(__file__).resolve().parents[1]
 NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "studies/paired_stats.py",
                          "studies/zone_report.py"})
 """Modules a run's measures do not depend on (left out of the code digest)."""
+FOLDERS_NOT_IN_RUNS = frozenset({"cli", "shipped"})
+"""Package folders left out of the code digest: the command line, and the shipped data's
+locator (with networks/build.py in a wheel; the network files enter the run key by hash)."""
 
 
 @dataclass(frozen=True)
@@ -183,9 +186,10 @@ def code_digest() -> str:
     there invalidates cached runs."""
     h = hashlib.sha256(__version__.encode())
     for p in sorted(PACKAGE_DIR.rglob("*.py")):
-        if p.relative_to(PACKAGE_DIR).as_posix() in NOT_IN_RUNS or p.parent.name == "cli":
+        rel = p.relative_to(PACKAGE_DIR)
+        if rel.as_posix() in NOT_IN_RUNS or rel.parts[0] in FOLDERS_NOT_IN_RUNS:
             continue
-        h.update(str(p.relative_to(PACKAGE_DIR)).encode())
+        h.update(str(rel).encode())
         h.update(p.read_bytes())
     return h.hexdigest()
 

@@ -18,8 +18,9 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-NETWORKS_DIR = Path(__file__).resolve().parents[2] / "networks"
-"""The scenarios shipped with the project."""
+# NETWORKS_DIR, the shipped scenarios, is found there and imported from here by much code
+from atd3_sumo.shipped import NETWORKS_DIR
+
 LEARNED_TYPE = "learned"
 """vType id of learned ATD3 drivers."""
 SUMO_TYPE = "sumo"

@@ -1,0 +1,43 @@
+"""Where the scenarios and the policy shipped with atd3-sumo lie.
+
+An installed wheel holds them as package data of this package
+(``atd3_sumo/shipped/networks/``, ``atd3_sumo/shipped/policies/``, mapped there from the
+repository's top-level ``networks/`` and ``policies/`` by ``[tool.setuptools.package-dir]``
+in pyproject.toml). A source checkout (an editable install included) reads the top-level
+folders themselves, so that an edit there takes effect without reinstalling.
+
+SUMO reads networks from disk: both are real folders, never paths inside an archive.
+"""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+
+def _real_folder(resource) -> Path:
+    """``resource`` as a filesystem path (pip installs wheels unzipped: always one)."""
+    if not isinstance(resource, Path):
+        raise RuntimeError(f"atd3-sumo's package data is not on disk ({resource}); SUMO reads "
+                           "networks from files: install atd3-sumo unzipped (pip install)")
+    return resource
+
+
+PACKAGE_DIR = _real_folder(files("atd3_sumo"))
+"""The ``atd3_sumo`` package folder."""
+CHECKOUT_DIR: Path | None = (PACKAGE_DIR.parent if (PACKAGE_DIR.parent / "pyproject.toml")
+                             .is_file() else None)
+"""The source checkout this package runs from, or None when it runs from an installed wheel."""
+
+
+def _shipped(name: str) -> Path:
+    """The shipped folder ``name``: the checkout's top-level one, else the package data."""
+    if CHECKOUT_DIR is not None:
+        return CHECKOUT_DIR / name
+    return _real_folder(files(__name__)) / name
+
+
+NETWORKS_DIR = _shipped("networks")
+"""The shipped scenarios: one folder per scenario (``highway``, ``ring``, ``ngsim_replay``)."""
+POLICY_PATH = _shipped("policies") / "atd3_ngsim.pt"
+"""The shipped ATD3 policy (its model card beside it, ``atd3_ngsim.md``)."""
