@@ -24,7 +24,7 @@ def cache(tmp_path_factory):
 
 def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
     out = tmp_path / "bench"
-    assert main(["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
+    assert main(["benchmark", "--quick", "--cache", str(cache), "--out", str(out),
                  "--no-progress"]) == 0
     table = pd.read_csv(out / "table1.csv")
     assert list(table.method) == list(METHODS)
@@ -51,7 +51,7 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
     assert len(list((out / "models").glob("*.pt"))) == len(METHODS) - 3  # IDMs are JSON
     # a second identical run reuses every (method, seed) and gives the same table
     written = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json")}
-    assert main(["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
+    assert main(["benchmark", "--quick", "--cache", str(cache), "--out", str(out),
                  "--no-progress", "--models", "IDM", "ATD3"]) == 0
     assert {p: p.stat().st_mtime_ns for p in written} == written  # nothing retrained
     again = pd.read_csv(out / "table1.csv").set_index("method")
@@ -63,7 +63,7 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
 def test_missing_cache_without_sources_is_a_clear_error(tmp_path, capsys, monkeypatch):
     # the cache is prepared on first use; with no NGSIM sources that fails, and says why
     monkeypatch.setenv("ATD3_NGSIM_DIR", str(tmp_path / "no-ngsim-here"))
-    assert main(["benchmark", "--quick", "--data-dir", str(tmp_path / "cache"), "--out",
+    assert main(["benchmark", "--quick", "--cache", str(tmp_path / "cache"), "--out",
                  str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "no-ngsim-here" in err and "does not exist" in err
@@ -96,7 +96,7 @@ def test_showcase_episode_is_the_hardest_braking_leader():
 
 def test_seeds_spread_over_runs_are_collected(cache, tmp_path):
     out = tmp_path / "bench"
-    args = ["benchmark", "--quick", "--data-dir", str(cache), "--out", str(out),
+    args = ["benchmark", "--quick", "--cache", str(cache), "--out", str(out),
             "--no-progress", "--models", "IDM"]
     assert main([*args, "--first-seed", "1", "--seeds", "1"]) == 0
     assert sorted(p.name for p in (out / "runs").glob("*.json")) == ["IDM-seed1.json"]

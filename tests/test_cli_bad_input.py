@@ -81,11 +81,11 @@ CASES = [
     # NGSIM data
     ("evaluate_text_in_numeric_cell", "evaluate policies/atd3_ngsim.pt --data {tmp}/text_cell",
      "train1.csv, row 4, column 'b': 'fast' is not a number"),
-    ("prepare_text_in_numeric_cell", "data prepare --source {tmp}/text_cell --out {tmp}/c",
+    ("prepare_text_in_numeric_cell", "data prepare --source {tmp}/text_cell --cache {tmp}/c",
      "train1.csv, row 4, column 'b': 'fast' is not a number"),
     ("evaluate_no_ngsim_file", "evaluate policies/atd3_ngsim.pt --data {tmp}/empty",
      "no NGSIM file of a known layout"),
-    ("prepare_missing_source", "data prepare --source {tmp}/missing --out {tmp}/c",
+    ("prepare_missing_source", "data prepare --source {tmp}/missing --cache {tmp}/c",
      "missing does not exist"),
     ("train_without_cache", "train --epochs 1 --cache {tmp}/empty --out {tmp}/o",
      "no NGSIM file of a known layout"),

@@ -176,7 +176,7 @@ def test_default_dirs_follow_env(monkeypatch, tmp_path):
 
 
 def test_cli_prepare_prints_summary(sources, tmp_path, capsys):
-    argv = ["data", "prepare", "--source", str(sources), "--out", str(tmp_path / "c")]
+    argv = ["data", "prepare", "--source", str(sources), "--cache", str(tmp_path / "c")]
     assert main([*argv, "--episode-steps", "200", "--seed", "2"]) == 0
     first = capsys.readouterr().out
     assert "rebuilt: no cache yet" in first and "= 210 rows" in first

@@ -8,7 +8,6 @@ from pathlib import Path
 
 from atd3_sumo.cli import options
 from atd3_sumo.cli.learn_cmd import load_prepared
-from atd3_sumo.data.paths import default_cache_dir
 
 
 def register(subparsers) -> None:
@@ -33,8 +32,7 @@ def register(subparsers) -> None:
                    help="first seed (default 0); to spread seeds over several processes")
     p.add_argument("--quick", action="store_true",
                    help="tiny smoke configuration (a few episodes, a few updates)")
-    p.add_argument("--data-dir", type=Path, metavar="DIR",
-                   help=f"prepared episode cache (default {default_cache_dir()})")
+    options.add_cache(p, "prepared on first use")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no per-epoch output")
     p.set_defaults(func=_benchmark)
@@ -50,10 +48,10 @@ def _benchmark(args: argparse.Namespace) -> int:
     config = BenchmarkConfig.quick() if args.quick else BenchmarkConfig()
     config = replace(config, methods=tuple(m for m in METHODS if m in models),
                      seeds=args.seeds or config.seeds, first_seed=args.first_seed)
-    train, validation, test = (load_prepared(s, args.data_dir)
+    train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
     run_benchmark(config, train, validation, test, args.out, progress=not args.no_progress,
-                  cache_dir=args.data_dir)
+                  cache_dir=args.cache)
     print((args.out / "table1.md").read_text(), end="")
     print(f"written: {args.out}/table1.csv, table1.md, runs.csv, fig*.png, runs/, models/")
     return 0

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from atd3_sumo.cli import options
 from atd3_sumo.data.config import EpisodeConfig, LoadConfig, PrepareConfig, SplitConfig
-from atd3_sumo.data.paths import default_cache_dir, default_source_dir
+from atd3_sumo.data.paths import default_source_dir
 
 
 def register(subparsers) -> None:
@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
     p = sub.add_parser(
         "prepare",
-        help="load NGSIM sources, cut episodes, split by driver, cache under data/cache",
+        help="load NGSIM sources, cut episodes, split by driver, cache them",
         description="Load every NGSIM file found under the sources (any mix of layouts), "
         "validate it, cut fixed-length episodes, split train/validation/test by driver and "
         "cache them. Reuses the cache when sources and settings are unchanged.",
@@ -29,9 +29,7 @@ def register(subparsers) -> None:
         metavar="DIR",
         help=f"NGSIM file or directory, repeatable (default {default_source_dir()})",
     )
-    p.add_argument(
-        "--out", type=Path, metavar="DIR", help=f"cache directory (default {default_cache_dir()})"
-    )
+    options.add_cache(p, "written here")
     p.add_argument(
         "--episode-steps",
         type=options.positive_int,
@@ -63,6 +61,6 @@ def _prepare(args: argparse.Namespace) -> int:
         episodes=EpisodeConfig(warmup_steps=args.warmup_steps, sim_steps=args.episode_steps),
         split=SplitConfig(seed=args.seed),
     )
-    prepared = prepare(args.source, args.out, config, progress=True, force=args.force)
+    prepared = prepare(args.source, args.cache, config, progress=True, force=args.force)
     print(format_summary(prepared))
     return 0

@@ -28,8 +28,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=options.seed, help="random seed (overrides the config)")
     p.add_argument("--epochs", type=options.positive_int,
                    help="TD3 epochs (overrides the config)")
-    p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache; "
-                                              "prepared on first use)")
+    options.add_cache(p, "prepared on first use")
     p.add_argument("--resume", action="store_true", help="continue from OUT's checkpoint")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.set_defaults(func=_train)
@@ -57,8 +56,7 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
                    help="simulated steps per episode after the 10 observed warm-up rows "
                         "(default 400 = the paper's 40 s); shorter events are windows of "
                         "10 + N rows")
-    p.add_argument("--cache", type=Path, help="prepared-data cache (default data/cache; "
-                                              "prepared on first use)")
+    options.add_cache(p, "prepared on first use")
 
 
 def load_prepared(name: str, cache: Path | None):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 
 def _ranged(kind: type, ok: Callable[[float], bool], must: str, doc: str):
@@ -37,3 +38,14 @@ non_negative_float = _ranged(float, lambda v: v >= 0, "must not be negative",
                              "A finite number >= 0 (offsets, s).")
 share = _ranged(float, lambda v: 0 <= v <= 1, "is outside [0, 1]",
                 "A share in [0, 1] (of learned drivers).")
+
+
+def add_cache(p: argparse.ArgumentParser, use: str) -> None:
+    """``--cache DIR``, the one name of the prepared-episode cache in every command; ``use``
+    says what the command does with it."""
+    from atd3_sumo.data.paths import default_cache_dir
+
+    p.add_argument("--cache", type=Path, metavar="DIR",
+                   help=f"prepared-episode cache, {use} (default {default_cache_dir()}: "
+                   "$ATD3_DATA_DIR if set, else data/cache of the source checkout, or "
+                   "$XDG_CACHE_HOME/atd3-sumo, ~/.cache/atd3-sumo, when installed)")
