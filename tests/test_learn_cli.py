@@ -96,6 +96,17 @@ def test_evaluate_on_a_users_directory(trained, tmp_path):
     assert json.loads(out.read_text())["episodes"] >= 2
 
 
+def test_evaluate_data_dir_then_policy_as_the_usage_line_shows(tmp_path, capsys):
+    own = tmp_path / "own"
+    own.mkdir()
+    for f in sorted((NGSIM / "us101_atd3_reference").glob("train*.csv"))[:2]:
+        (own / f.name).write_bytes(f.read_bytes())
+    out = tmp_path / "own.json"
+    assert main(["evaluate", "--data", str(own), str(POLICY_PATH), "--json", str(out)]) == 0
+    assert f"closed-loop metrics on {own}" in capsys.readouterr().out
+    assert json.loads(out.read_text())["drivers"] == 2
+
+
 def test_attention_outputs(trained, tmp_path):
     assert main(["attention", str(trained / "run" / "policy.pt"), "--cache",
                  str(trained / "cache"), "--out", str(tmp_path)]) == 0
