@@ -25,19 +25,15 @@ def _real_folder(resource) -> Path:
 
 PACKAGE_DIR = _real_folder(files("atd3_sumo"))
 """The ``atd3_sumo`` package folder."""
-CHECKOUT_DIR: Path | None = (PACKAGE_DIR.parent if (PACKAGE_DIR.parent / "pyproject.toml")
-                             .is_file() else None)
-"""The source checkout this package runs from, or None when it runs from an installed wheel."""
+_PACKAGE_DATA = _real_folder(files(__name__))
+CHECKOUT_DIR: Path | None = (
+    PACKAGE_DIR.parent if not (_PACKAGE_DATA / "networks").is_dir()
+    and (PACKAGE_DIR.parent / "pyproject.toml").is_file() else None)
+"""The source checkout this package runs from, or None when it runs from an installed wheel
+(whose package data wins wherever it is installed)."""
+_SHIPPED = CHECKOUT_DIR or _PACKAGE_DATA
 
-
-def _shipped(name: str) -> Path:
-    """The shipped folder ``name``: the checkout's top-level one, else the package data."""
-    if CHECKOUT_DIR is not None:
-        return CHECKOUT_DIR / name
-    return _real_folder(files(__name__)) / name
-
-
-NETWORKS_DIR = _shipped("networks")
+NETWORKS_DIR = _SHIPPED / "networks"
 """The shipped scenarios: one folder per scenario (``highway``, ``ring``, ``ngsim_replay``)."""
-POLICY_PATH = _shipped("policies") / "atd3_ngsim.pt"
+POLICY_PATH = _SHIPPED / "policies" / "atd3_ngsim.pt"
 """The shipped ATD3 policy (its model card beside it, ``atd3_ngsim.md``)."""
