@@ -7,11 +7,12 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
-from atd3_sumo.data.paths import REPO_ROOT, default_source_dir
+from atd3_sumo.data.paths import default_source_dir
 from atd3_sumo.data.prepare import load_split, prepare
 from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.observation import warmup_steps
 from atd3_sumo.policy_file import load_policy
+from atd3_sumo.shipped import POLICY_PATH
 
 NGSIM = default_source_dir()
 pytestmark = pytest.mark.skipif(not NGSIM.is_dir(), reason=f"no NGSIM data at {NGSIM}")
@@ -95,6 +96,17 @@ def test_evaluate_on_a_users_directory(trained, tmp_path):
     assert json.loads(out.read_text())["episodes"] >= 2
 
 
+def test_evaluate_data_dir_then_policy_as_the_usage_line_shows(tmp_path, capsys):
+    own = tmp_path / "own"
+    own.mkdir()
+    for f in sorted((NGSIM / "us101_atd3_reference").glob("train*.csv"))[:2]:
+        (own / f.name).write_bytes(f.read_bytes())
+    out = tmp_path / "own.json"
+    assert main(["evaluate", "--data", str(own), str(POLICY_PATH), "--json", str(out)]) == 0
+    assert f"closed-loop metrics on {own}" in capsys.readouterr().out
+    assert json.loads(out.read_text())["drivers"] == 2
+
+
 def test_attention_outputs(trained, tmp_path):
     assert main(["attention", str(trained / "run" / "policy.pt"), "--cache",
                  str(trained / "cache"), "--out", str(tmp_path)]) == 0
@@ -116,7 +128,7 @@ def test_evaluate_prepares_the_cache_on_first_use_and_scores_short_events(tmp_pa
         (src / f.name).write_bytes(f.read_bytes())
     monkeypatch.setenv("ATD3_NGSIM_DIR", str(src))
     out = tmp_path / "short.json"
-    args = ["evaluate", str(REPO_ROOT / "policies" / "atd3_ngsim.pt"), "--cache",
+    args = ["evaluate", str(POLICY_PATH), "--cache",
             str(tmp_path / "cache"), "--split", "train", "--json", str(out)]
     assert main([*args, "--episode-steps", "140"]) == 0
     assert "preparing them first" in capsys.readouterr().out
