@@ -16,14 +16,19 @@ from atd3_sumo.physics import kinematic_step, speed_reward
 
 
 class BatchedReplay:
-    """Steps N episodes in lockstep.
+    """Steps N slots, each replaying one episode of a pool, in one vectorised update.
 
-    ``reset()`` returns states (N, T, 3); ``step(accel)`` applies one acceleration per episode
-    and returns (states, reward, terminated, truncated). An episode is *terminated* at its
-    first collision (gap <= 0) and keeps ``terminated`` True afterwards; the kinematics keep
-    running for it so that every episode has simulated speeds over the full horizon (metrics
-    compare models over the same steps; collisions are counted apart). *truncated* is True
-    for all episodes once the data run out.
+    Slot i replays episode ``episode_index[i]`` of ``episodes`` (default: slot i replays
+    episode i, every episode once). ``reset()`` returns states (N, T, 3); ``step(accel)``
+    applies one acceleration per slot and returns (states, reward, terminated, truncated),
+    each per slot. A slot is *terminated* at its first collision (gap <= 0) and keeps
+    ``terminated`` True afterwards; the kinematics keep running for it so that every episode
+    has simulated speeds over the full horizon (metrics compare models over the same steps;
+    collisions are counted apart). A slot is *truncated* once its episode's data run out.
+
+    Every slot sits at its own row (``row``), so :meth:`restart` can put some slots back to
+    the start of another episode while the others go on (the vector environment's
+    autoreset); :meth:`reset` restarts all of them together.
     """
 
     def __init__(
@@ -31,6 +36,7 @@ class BatchedReplay:
         episodes: EpisodeSet,
         history: int = HISTORY_STEPS,
         accel_bounds_mps2: tuple[float, float] = (-np.inf, np.inf),
+        episode_index: np.ndarray | None = None,
     ):
         if episodes.n_steps <= history:
             raise ValueError(f"episodes of {episodes.n_steps} steps leave nothing to simulate "
@@ -39,50 +45,92 @@ class BatchedReplay:
         self.history = int(history)
         self.accel_bounds_mps2 = accel_bounds_mps2
         self.dt_s = float(episodes.dt_s)
-        self._leader = np.asarray(episodes.leader_speed_mps, dtype=np.float64)
-        self._obs_speed = np.asarray(episodes.speed_mps, dtype=np.float64)
+        self.episode_index = (np.arange(len(episodes)) if episode_index is None
+                              else np.array(episode_index, dtype=np.int64).reshape(-1))
+        self._check_episodes(self.episode_index)
+        n, length = len(self.episode_index), episodes.n_steps
+        self._leader = np.empty((n, length))
+        self._obs_speed = np.empty((n, length))
+        self.speed = np.empty((n, length))
+        self.gap = np.empty((n, length))
+        self.accel = np.empty((n, length))
+        self._obs = np.empty((n, length, 3), dtype=np.float32)
+        self.row = np.empty(n, dtype=np.int64)
+        self.terminated = np.zeros(n, dtype=bool)
         self.reset()
+
+    @property
+    def n_slots(self) -> int:
+        """N, episodes replayed at once."""
+        return len(self.episode_index)
 
     @property
     def n_sim_steps(self) -> int:
         """Simulated steps per episode, L - T."""
         return self.episodes.n_steps - self.history
 
+    def _check_episodes(self, episode_index: np.ndarray) -> None:
+        if len(episode_index) and not (0 <= episode_index.min()
+                                       and episode_index.max() < len(self.episodes)):
+            raise ValueError(f"episode index out of range 0..{len(self.episodes) - 1}: "
+                             f"{episode_index.tolist()}")
+
     def reset(self) -> np.ndarray:
-        """Restart every episode from its observed warm-up; returns states (N, T, 3)."""
-        T = self.history
-        self.k = T - 1  # index of the current row
-        self.speed = np.array(self.episodes.speed_mps, dtype=np.float64)
-        self.gap = np.array(self.episodes.gap_m, dtype=np.float64)
-        self.speed[:, T:] = np.nan  # simulated rows are filled as they happen
-        self.gap[:, T:] = np.nan
-        self.accel = np.full(self.speed.shape, np.nan)
-        self._obs = make_observation(self.speed, self._leader, self.gap)
-        self.terminated = np.zeros(len(self.episodes), dtype=bool)
+        """Restart every slot from its episode's observed warm-up; returns states (N, T, 3)."""
+        self.restart(np.arange(self.n_slots), self.episode_index)
         return self.state()
+
+    def restart(self, slots: np.ndarray, episode_index: np.ndarray) -> None:
+        """Put ``slots`` (indices) back to the warm-up of the episodes ``episode_index``."""
+        slots = np.asarray(slots, dtype=np.int64).reshape(-1)
+        episode_index = np.asarray(episode_index, dtype=np.int64).reshape(-1)
+        self._check_episodes(episode_index)
+        T, ep = self.history, self.episodes
+        self.episode_index[slots] = episode_index
+        self._leader[slots] = ep.leader_speed_mps[episode_index]
+        self._obs_speed[slots] = ep.speed_mps[episode_index]
+        self.speed[slots] = ep.speed_mps[episode_index]
+        self.gap[slots] = ep.gap_m[episode_index]
+        self.speed[slots, T:] = np.nan  # simulated rows are filled as they happen
+        self.gap[slots, T:] = np.nan
+        self.accel[slots] = np.nan
+        self._obs[slots] = make_observation(self.speed[slots], self._leader[slots],
+                                            self.gap[slots])
+        self.row[slots] = T - 1  # the current row of each slot
+        self.terminated[slots] = False
 
     def state(self) -> np.ndarray:
         """Current states: the last T simulated (or warm-up) observations, (N, T, 3)."""
-        return self._obs[:, self.k - self.history + 1 : self.k + 1]
+        rows = self.row[:, None] + np.arange(1 - self.history, 1)
+        return self._obs[np.arange(self.n_slots)[:, None], rows]
 
-    def step(self, accel_mps2: np.ndarray):
-        """Apply accelerations (N,), m/s², clipped to ``accel_bounds_mps2``."""
-        if self.k >= self.episodes.n_steps - 1:
-            raise RuntimeError("episodes are over: call reset()")
-        k = self.k
-        a = np.clip(np.asarray(accel_mps2, dtype=np.float64).reshape(-1), *self.accel_bounds_mps2)
+    def step(self, accel_mps2: np.ndarray, slots: np.ndarray | None = None):
+        """Apply accelerations (N,), m/s², clipped to ``accel_bounds_mps2``.
+
+        ``slots`` (a boolean mask, default all) says which slots move; the others keep
+        their row, and their acceleration and reward (0) mean nothing.
+        """
+        moving = np.arange(self.n_slots) if slots is None else np.flatnonzero(slots)
+        k = self.row[moving]
+        if np.any(k >= self.episodes.n_steps - 1):
+            raise RuntimeError("an episode is over: restart its slot or call reset()")
+        a = np.clip(np.asarray(accel_mps2, dtype=np.float64).reshape(-1)[moving],
+                    *self.accel_bounds_mps2)
         v_next, gap_next, _ = kinematic_step(
-            self.speed[:, k], self.gap[:, k], self._leader[:, k] - self.speed[:, k],
-            self._leader[:, k + 1], a, self.dt_s,
+            self.speed[moving, k], self.gap[moving, k],
+            self._leader[moving, k] - self.speed[moving, k], self._leader[moving, k + 1], a,
+            self.dt_s,
         )
-        self.accel[:, k] = a
-        self.speed[:, k + 1] = v_next
-        self.gap[:, k + 1] = gap_next
-        self._obs[:, k + 1] = make_observation(v_next, self._leader[:, k + 1], gap_next)
-        self.k = k + 1
-        reward = speed_reward(v_next, self._obs_speed[:, k + 1])
-        self.terminated |= gap_next <= 0.0
-        truncated = self.k >= self.episodes.n_steps - 1
+        self.accel[moving, k] = a
+        self.speed[moving, k + 1] = v_next
+        self.gap[moving, k + 1] = gap_next
+        self._obs[moving, k + 1] = make_observation(v_next, self._leader[moving, k + 1],
+                                                    gap_next)
+        self.row[moving] = k + 1
+        reward = np.zeros(self.n_slots)
+        reward[moving] = speed_reward(v_next, self._obs_speed[moving, k + 1])
+        self.terminated[moving] |= gap_next <= 0.0
+        truncated = self.row >= self.episodes.n_steps - 1
         return self.state(), reward, self.terminated.copy(), truncated
 
     @property

@@ -20,7 +20,7 @@ class ActorSpec:
     """Everything needed to rebuild an actor network (weights aside)."""
 
     architecture: str = "attention"
-    """Key of :data:`ARCHITECTURES`: 'attention', 'mlp' or 'gru'."""
+    """Key of :data:`ARCHITECTURES`: 'attention', 'mlp', 'mlp-affine' or 'gru'."""
     hidden_size: int = 100
     """Width of the hidden layer / recurrent state."""
     history_steps: int = HISTORY_STEPS
@@ -50,6 +50,12 @@ def bounded_accel(u: torch.Tensor, accel_min_mps2: float, accel_max_mps2: float)
     """
     z = torch.tanh(u)
     return torch.where(z >= 0, z * accel_max_mps2, z * -accel_min_mps2)
+
+
+def affine_accel(u: torch.Tensor, accel_min_mps2: float, accel_max_mps2: float) -> torch.Tensor:
+    """Squash a pre-activation with tanh and map [-1, 1] linearly onto [accel_min, accel_max]:
+    the action rescaling of gymnasium Box spaces in Stable-Baselines3 (0 is not kept at 0)."""
+    return accel_min_mps2 + 0.5 * (torch.tanh(u) + 1.0) * (accel_max_mps2 - accel_min_mps2)
 
 
 class AttentionActor(nn.Module):
@@ -86,6 +92,8 @@ class AttentionActor(nn.Module):
 class MLPActor(nn.Module):
     """One hidden layer over the flattened last ``history_steps`` observations (ANN, ANNRT)."""
 
+    squash = staticmethod(bounded_accel)
+
     def __init__(self, spec: ActorSpec):
         super().__init__()
         self.spec = spec
@@ -97,7 +105,15 @@ class MLPActor(nn.Module):
     def forward(self, states: torch.Tensor):
         x = states[:, -self.spec.history_steps :].flatten(1)
         u = self.net(x).squeeze(-1)
-        return bounded_accel(u, self.spec.accel_min_mps2, self.spec.accel_max_mps2), None
+        return self.squash(u, self.spec.accel_min_mps2, self.spec.accel_max_mps2), None
+
+
+class AffineMLPActor(MLPActor):
+    """The MLP with :func:`affine_accel` output: the actor of Stable-Baselines3's TD3 with one
+    hidden layer (``net_arch=[hidden]``), so its weights drive a project policy exactly
+    (see :mod:`atd3_sumo.sb3_policy`)."""
+
+    squash = staticmethod(affine_accel)
 
 
 class GRUActor(nn.Module):
@@ -118,6 +134,7 @@ class GRUActor(nn.Module):
 ARCHITECTURES: dict[str, type[nn.Module]] = {
     "attention": AttentionActor,
     "mlp": MLPActor,
+    "mlp-affine": AffineMLPActor,
     "gru": GRUActor,
 }
 

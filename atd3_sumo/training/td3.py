@@ -332,7 +332,7 @@ def _train(config, train, validation, out_dir, resume, progress, init_policy,
             buffer.add(state[alive], accel[alive], reward[alive], next_state[alive],
                        terminated[alive].astype(np.float32))
             state = next_state
-            if truncated or terminated.all():
+            if truncated.all() or terminated.all():
                 env = new_env()
                 state = env.reset()
             if len(buffer) >= config.batch_size:
