@@ -113,7 +113,7 @@ def _run_pair(episodes, mode, steps=90):
 
 def _assert_same_info(mine: dict, theirs: dict):
     """The same values wherever gymnasium's masks say a sub-environment holds the key."""
-    for key in ("episode", "sim_speed_mps", "obs_speed_mps"):
+    for key in ("episode_index", "sim_speed_mps", "obs_speed_mps"):
         held = theirs.get(f"_{key}", np.zeros(3, dtype=bool))
         np.testing.assert_array_equal(mine.get(f"_{key}", np.zeros(3, dtype=bool)), held)
         if held.any():
@@ -149,5 +149,5 @@ def test_disabled_autoreset_resets_only_the_masked_envs(episodes):
     new, info = vec.reset(options={"reset_mask": np.array([True, False]),
                                    "episode": np.array([4, 0])})
     np.testing.assert_array_equal(new[1], obs[1])
-    np.testing.assert_array_equal(info["episode"], [4, 1])
+    np.testing.assert_array_equal(info["episode_index"], [4, 1])
     np.testing.assert_allclose(new[0, :, 0], episodes.speed_mps[4, :10], rtol=1e-6)

@@ -23,7 +23,7 @@ def test_check_env(episodes):
 def test_env_episode_end_and_shapes(episodes):
     env = CarFollowingReplayEnv(episodes)
     obs, info = env.reset(seed=0, options={"episode": 2})
-    assert obs.shape == (10, 3) and info["episode"] == 2
+    assert obs.shape == (10, 3) and info["episode_index"] == 2
     np.testing.assert_allclose(obs[:, 0], episodes.speed_mps[2, :10], rtol=1e-6)
     steps, truncated = 0, False
     while not truncated:

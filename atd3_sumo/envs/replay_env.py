@@ -86,7 +86,9 @@ class CarFollowingReplayEnv(gym.Env):
     *terminated*: collision, the gap reaches 0 m or less. *truncated*: the recorded
     trajectory ends (L - T simulated steps, 400 by default).
 
-    ``info`` carries ``episode`` (index), ``sim_speed_mps`` and ``obs_speed_mps`` of the step.
+    ``info`` carries ``episode_index``, ``sim_speed_mps`` and ``obs_speed_mps`` of the step
+    (not ``episode``: gymnasium's RecordEpisodeStatistics and SB3's Monitor write their
+    episode statistics there).
     """
 
     metadata = {"render_modes": []}
@@ -115,7 +117,7 @@ class CarFollowingReplayEnv(gym.Env):
             episode = int(self.np_random.integers(len(self.episodes)))
         self._replay.restart([0], [episode])
         self._started = True
-        return self.normalizer(self._replay.state()[0]), {"episode": episode}
+        return self.normalizer(self._replay.state()[0]), {"episode_index": episode}
 
     def step(self, action):
         if not self._started:
@@ -123,7 +125,7 @@ class CarFollowingReplayEnv(gym.Env):
         states, reward, terminated, truncated = self._replay.step(np.asarray(action).reshape(1))
         episode, k = int(self._replay.episode_index[0]), int(self._replay.row[0])
         info = {
-            "episode": episode,
+            "episode_index": episode,
             "sim_speed_mps": float(self._replay.speed[0, k]),
             "obs_speed_mps": float(self.episodes.speed_mps[episode, k]),
         }

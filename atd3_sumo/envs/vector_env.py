@@ -86,7 +86,7 @@ class CarFollowingReplayVectorEnv(gym.vector.VectorEnv):
             episodes = self._draw(slots)
         self.replay.restart(slots, episodes)
         self._ended[slots] = False
-        info = {"episode": self.replay.episode_index.copy(), "_episode": mask.copy()}
+        info = {"episode_index": self.replay.episode_index.copy(), "_episode_index": mask.copy()}
         return self.normalizer(self.replay.state()), info
 
     def step(self, actions):
@@ -113,7 +113,7 @@ class CarFollowingReplayVectorEnv(gym.vector.VectorEnv):
             slots = np.flatnonzero(ended)
             self.replay.restart(slots, self._draw(slots))
             restarted |= ended
-            infos["episode"] = self.replay.episode_index.copy()
+            infos["episode_index"] = self.replay.episode_index.copy()
             for key in ("sim_speed_mps", "obs_speed_mps"):
                 infos[f"_{key}"] &= ~ended
             states = self.replay.state()
@@ -127,7 +127,7 @@ class CarFollowingReplayVectorEnv(gym.vector.VectorEnv):
         slots, rows = np.arange(self.num_envs), self.replay.row
         episode = self.replay.episode_index.copy()
         return {
-            "episode": episode, "_episode": np.ones(self.num_envs, dtype=bool),
+            "episode_index": episode, "_episode_index": np.ones(self.num_envs, dtype=bool),
             "sim_speed_mps": self.replay.speed[slots, rows],
             "_sim_speed_mps": stepped.copy(),
             "obs_speed_mps": self.episodes.speed_mps[episode, rows],
