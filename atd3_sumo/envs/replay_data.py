@@ -2,8 +2,9 @@
 
 ``data`` is one of: an :class:`~atd3_sumo.data.episode_set.EpisodeSet`; a split name
 ('train', 'validation', 'test') of the default prepared cache (``$ATD3_DATA_DIR``, else
-data/cache; made by ``atd3-sumo data prepare``); a prepared cache folder (its train split);
-or an episode file (.npz, a split file of a cache or :meth:`EpisodeSet.save`).
+data/cache; made by ``atd3-sumo data prepare``), unless a file or folder of that name
+exists; a prepared cache folder (its train split); or an episode file (.npz, a split file
+of a cache or :meth:`EpisodeSet.save`).
 """
 
 from __future__ import annotations
