@@ -189,7 +189,8 @@ def test_a_failing_run_is_reported_and_the_others_kept(one_worker):
     assert bad.executed == 2
     failed = bad.failed
     assert list(failed["seed"]) == [2**31] * 2
-    assert all("TraCIException" in e for e in failed["error"])
+    # SUMO's own message, passed on
+    assert all("SUMO could not load" in e and "seed" in e for e in failed["error"])
     kept = bad.runs[bad.runs["status"] == "ok"]
     pd.testing.assert_frame_equal(_measures(kept),
                                   _measures(one_worker.runs[one_worker.runs["seed"] == 0]))
