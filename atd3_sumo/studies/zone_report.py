@@ -145,9 +145,9 @@ def closing_line(group: pd.DataFrame) -> str:
     return (f"Fewest conflicts per vehicle-km with a 95 % interval that excludes no zone: "
             f"the zone ending {best['placement']} before the hotspot, "
             f"{_cell(best, HEADLINE)} per 10⁶ veh-km "
-            f"(vs no zone {_cell(best, HEADLINE, '_diff')}), at a section delay of "
-            f"{_cell(best, 'mean_delay_s')} s "
-            f"(vs no zone {_cell(best, 'mean_delay_s', '_diff')} s).")
+            f"(paired difference to no zone {_cell(best, HEADLINE, '_diff')}), at a section "
+            f"delay of {_cell(best, 'mean_delay_s')} s "
+            f"(paired difference to no zone {_cell(best, 'mean_delay_s', '_diff')} s).")
 
 
 def paper_line(group: pd.DataFrame) -> str:
