@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from atd3_sumo.sumo.distraction import GlanceProcess
-from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes
+from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes, safe_speed_mps
 from atd3_sumo.sumo.geometry import Corridor
 from atd3_sumo.sumo.scenario import (
     NETWORKS_DIR,
@@ -135,6 +135,20 @@ def test_failsafes_name_their_reason():
     assert applied[2] == -cfg.limit_decel_mps2  # a limit never asks for emergency braking
     assert applied[3] == -cfg.emergency_decel_mps2
     assert applied[4] == pytest.approx(-1.0)  # no reversing, not an intervention
+
+
+def test_a_weaker_vehicle_brakes_within_its_own_emergency_decel():
+    cfg = FailSafeConfig(emergency_decel_mps2=7.5, safe_gap_m=0.5)
+    # by hand: v·dt + v²/(2·5) = (20.5 - 0.5) + 10²/(2·7.5) -> v² + v - 266.67 = 0
+    v = (-1 + math.sqrt(1 + 4 * 266.0 + 4 * 2 / 3)) / 2
+    assert safe_speed_mps(20.5, 10.0, 0.1, cfg, 5.0) == pytest.approx(v)  # 15.838 m/s
+    # the same decel as the leader: the one-rate formula
+    assert safe_speed_mps(20.5, 10.0, 0.1, cfg, 9.0) == safe_speed_mps(20.5, 10.0, 0.1, cfg)
+    applied, reason = apply_failsafes([0.0, 0.0], [20.0, 20.0], [1.0, 1.0], [0.0, 0.0],
+                                      [30.0, 30.0], [np.inf, np.inf], 0.1, cfg,
+                                      emergency_decel_mps2=[5.0, 9.0])
+    assert list(reason) == ["safe_speed", "safe_speed"]
+    assert list(applied) == [-5.0, -7.5]
 
 
 def test_glances_match_the_literature_defaults():
