@@ -98,6 +98,8 @@ def main() -> None:
     ap.add_argument("--stop-after", type=float, help="wall s after which the run is sent "
                     "SIGINT (it stops cleanly and keeps what it did)")
     ap.add_argument("--json", type=Path, help="write the samples and the peak here")
+    ap.add_argument("--no-ssm", action="store_true", help="the learned run without SUMO's SSM "
+                    "device (`atd3-sumo run --no-ssm`)")
     ap.add_argument("--plain-sumo", action="store_true", help="run the plain sumo binary on "
                     "the runner's command line instead (SUMO's own share of the memory)")
     ap.add_argument("--sumo-option", nargs=2, action="append", default=[],
@@ -114,7 +116,7 @@ def main() -> None:
         else:
             cmd = [sys.executable, "-c", "import sys, atd3_sumo.cli as c; sys.exit(c.main())",
                    "run", str(scenario), "--duration", str(args.hours * 3600),
-                   "--no-progress", "--out", str(out)]
+                   "--no-progress", "--out", str(out), *(["--no-ssm"] if args.no_ssm else [])]
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

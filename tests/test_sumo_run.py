@@ -149,3 +149,21 @@ def test_cli_run_csv_and_bad_input(policy_path, tmp_path, capsys):
         main(["run", "ring", "--share", "1.5", "--out", str(tmp_path / "y")])
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["cli"]  # no half-written folders
+
+
+def test_ssm_range_and_no_ssm(policy_path, tmp_path):
+    """Long congested runs can shrink SUMO's SSM device or leave it out (its pair histories
+    are most of their memory); the traces do not change, the SSM outputs do."""
+    runs = {}
+    for name, extra in (("full", []), ("short", ["--ssm-range", "20"]), ("off", ["--no-ssm"])):
+        out = tmp_path / name
+        assert main(["run", "ring", "--duration", "20", "--policy", str(policy_path),
+                     "--out", str(out), "--no-progress", *extra]) == 0
+        runs[name] = (json.loads((out / "summary.json").read_text()),
+                      pd.read_parquet(out / "traces.parquet"))
+    assert runs["short"][0]["run_config"]["ssm"]["range_m"] == 20.0
+    assert runs["off"][0]["ssm"].startswith("off") and runs["off"][0]["run_config"]["ssm"] is None
+    assert not (tmp_path / "off" / "ssm.xml").exists()
+    assert (tmp_path / "short" / "ssm_conflicts.csv").is_file()
+    for name in ("short", "off"):
+        pd.testing.assert_frame_equal(runs["full"][1], runs[name][1])

@@ -11,6 +11,7 @@ from pathlib import Path
 from atd3_sumo.cli import options
 from atd3_sumo.shipped import POLICY_PATH as SHIPPED_POLICY
 from atd3_sumo.sumo.controller import ENVELOPE_MODES
+from atd3_sumo.sumo.runner import SSMConfig
 from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S
 
 DEMO_SCENARIO = "highway"
@@ -38,6 +39,11 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=options.positive_float,
                    help="simulated seconds (default: the scenario's)")
     p.add_argument("--csv", action="store_true", help="traces as CSV instead of Parquet")
+    p.add_argument("--ssm-range", type=options.positive_float, default=SSMConfig.range_m,
+                   help="range of SUMO's SSM device, m (default %(default)g; a shorter one "
+                   "holds less memory in long congested runs)")
+    p.add_argument("--no-ssm", action="store_true", help="no SSM device (no conflicts, "
+                   "far less memory in long congested runs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _envelope_option(p)
 
@@ -52,7 +58,9 @@ def _run_config(args):
     from atd3_sumo.sumo.controller import ControllerConfig
     from atd3_sumo.sumo.runner import RunConfig
 
+    ssm = None if args.no_ssm else SSMConfig(range_m=args.ssm_range)
     return RunConfig(seed=args.seed, share=args.share, duration_s=args.duration, csv=args.csv,
+                     ssm=ssm,
                      progress=not args.no_progress,
                      controller=ControllerConfig(envelope=args.envelope))
 

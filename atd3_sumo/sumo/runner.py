@@ -101,8 +101,9 @@ class RunConfig:
     """Show a progress bar on stderr."""
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     """Learned-driver control settings (the envelope mode among them)."""
-    ssm: SSMConfig = field(default_factory=SSMConfig)
-    """Surrogate safety measures."""
+    ssm: SSMConfig | None = field(default_factory=SSMConfig)
+    """Surrogate safety measures; None: no SSM device (SUMO's device keeps the history of
+    every pair of vehicles within its range, most of a long congested run's memory)."""
     collision_action: str = "warn"
     """What SUMO does on a collision (one of COLLISION_ACTIONS); reported in the summary."""
     block_steps: int = 100
@@ -132,9 +133,9 @@ class StepHook:
         """Called after step k, before the controller observes it."""
 
 
-def output_options(staging: Path, ssm: SSMConfig, taken=frozenset()) -> list[str]:
+def output_options(staging: Path, ssm: SSMConfig | None, taken=frozenset()) -> list[str]:
     """atd3-sumo's SUMO outputs, written into ``staging``; an output the user's own
-    configuration sets (an option in ``taken``) is left to it."""
+    configuration sets (an option in ``taken``) is left to it; ``ssm`` None: no SSM."""
     opts = []
     if "fcd-output" not in taken:
         # FCD as CSV, converted to Parquet as it grows (SUMO's own Parquet writer keeps the
@@ -142,7 +143,7 @@ def output_options(staging: Path, ssm: SSMConfig, taken=frozenset()) -> list[str
         opts += ["--fcd-output", str(staging / FCD_CSV), "--precision", "6"]
     if "collision-output" not in taken:
         opts += ["--collision-output", str(staging / "collisions.xml")]
-    if not any(o.startswith("device.ssm.") for o in taken):
+    if ssm is not None and not any(o.startswith("device.ssm.") for o in taken):
         opts += ["--device.ssm.probability", "1", "--device.ssm.deterministic", "true",
                  "--device.ssm.measures", "TTC DRAC PET",
                  "--device.ssm.thresholds", f"{ssm.ttc_threshold_s} {ssm.drac_threshold_mps2} "
@@ -399,7 +400,9 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
         fcd.pump(final=True)
         (staging / FCD_CSV).unlink(missing_ok=True)
     s = cfg.ssm
-    if (staging / "ssm.xml").is_file():
+    if s is None:
+        ssm = "off (no SSM device in this run)"
+    elif (staging / "ssm.xml").is_file():
         conflicts = read_ssm_conflicts(staging / "ssm.xml")
         conflicts.to_csv(staging / "ssm_conflicts.csv", index=False)
         ssm = ssm_summary(conflicts, s.ttc_threshold_s, s.drac_threshold_mps2,
