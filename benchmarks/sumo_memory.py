@@ -49,8 +49,7 @@ def plain_sumo_command(scenario_dir: Path, out: Path, duration_s: float,
                        options: list[tuple[str, str]]) -> list[str]:
     """The runner's SUMO command line for a default run of the scenario (share, seed 0,
     outputs into ``out``), for the sumo binary itself, with ``options`` replaced."""
-    from sumo_speed import sumo_binary
-
+    from atd3_sumo.sumo.binaries import sumo_binary
     from atd3_sumo.sumo.geometry import Corridor
     from atd3_sumo.sumo.runner import RunConfig, sumo_command
     from atd3_sumo.sumo.scenario import load_scenario, write_demand
@@ -59,7 +58,7 @@ def plain_sumo_command(scenario_dir: Path, out: Path, duration_s: float,
     out.mkdir(parents=True)
     demand = write_demand(scenario, scenario.learned_share, out / "demand.rou.xml",
                           duration_s, Corridor.of(scenario).edge_length_m)
-    cmd = [sumo_binary(), *sumo_command(scenario, demand, out, RunConfig(), duration_s)[1:]]
+    cmd = [sumo_binary("sumo"), *sumo_command(scenario, demand, out, RunConfig(), duration_s)[1:]]
     for name, value in options:
         flag = f"--{name.removeprefix('--')}"
         if flag not in cmd:

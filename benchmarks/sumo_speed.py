@@ -36,17 +36,12 @@ from pathlib import Path
 
 import numpy as np
 
-from atd3_sumo.sumo.scenario import NETWORKS_DIR
+from atd3_sumo.shipped import NETWORKS_DIR, POLICY_PATH
+from atd3_sumo.sumo.binaries import sumo_binary
 
-SHIPPED = NETWORKS_DIR.parent / "policies" / "atd3_ngsim.pt"
+SHIPPED = POLICY_PATH
 SPACING_M = 20.0
 """Ring length per vehicle, m (a 6.5 m car and its minGap need 6.5 m standing)."""
-
-
-def sumo_binary() -> str:
-    import sumo
-
-    return str(Path(sumo.SUMO_HOME) / "bin" / "sumo")
 
 
 def build_ring(n: int, folder: Path):
@@ -67,7 +62,7 @@ def build_ring(n: int, folder: Path):
         f'<edges><edge id="top" from="E" to="W" numLanes="1" speed="30" shape="{half(0)}"/>'
         f'<edge id="bottom" from="W" to="E" numLanes="1" speed="30" '
         f'shape="{half(math.pi)}"/></edges>\n')
-    netconvert = str(Path(sumo_binary()).with_name("netconvert"))
+    netconvert = sumo_binary("netconvert")
     subprocess.run([netconvert, "--node-files", "ring.nod.xml", "--edge-files", "ring.edg.xml",
                     "--output-file", "ring.net.xml", "--no-turnarounds", "true",
                     "--offset.disable-normalization", "true"], cwd=folder, check=True,
@@ -121,7 +116,7 @@ def measure_sumo(n: int, duration_s: float, tmp: str) -> dict:
     for d in (0.1, duration_s):
         cmd = sumo_command(scenario, demand, staging, RunConfig(seed=0), d)
         t0 = time.perf_counter()
-        subprocess.run([sumo_binary(), *cmd[1:]], check=True, capture_output=True)
+        subprocess.run([sumo_binary("sumo"), *cmd[1:]], check=True, capture_output=True)
         walls[d] = time.perf_counter() - t0
     steps = round(duration_s / 0.1)
     return {"us_per_vehicle_step": 1e6 * (walls[duration_s] - walls[0.1]) / (n * (steps - 1)),
@@ -166,7 +161,7 @@ def measure_flow(n: int, steps: int, tmp: str, policy_path: str) -> dict:
     scenario = build_ring(n, Path(tmp) / f"net{n}")
     demand = write_demand(scenario, 1.0, Path(tmp) / f"flow{n}.rou.xml", steps * 0.1 + 1,
                           Corridor.of(scenario).edge_length_m)
-    traci.start([sumo_binary(), "--net-file", str(scenario.net_path), "--route-files",
+    traci.start([sumo_binary("sumo"), "--net-file", str(scenario.net_path), "--route-files",
                  str(demand), "--step-length", "0.1", "--step-method.ballistic", "true",
                  "--seed", "0", "--no-step-log", "true"])
     windows: dict[str, list] = {}

@@ -100,12 +100,6 @@ def ramps(tmp_path_factory) -> Path:
     return _config(d)
 
 
-def _learned_fcd_vehicles(out: Path, types) -> set:
-    fcd = pd.read_parquet(out / "fcd.parquet")
-    base = fcd["vehicle_type"].str.split("@").str[0]
-    return set(fcd.loc[base.isin(types), "vehicle_id"])
-
-
 @pytest.mark.sumo
 def test_sumocfg_run_drives_exactly_the_selected_vehicles_and_obeys_the_vss(ramps, tmp_path,
                                                                           capsys):

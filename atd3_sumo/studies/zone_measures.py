@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.observation import FEATURES
-from atd3_sumo.sumo.outputs import attention_at
+from atd3_sumo.sumo.outputs import SSAM_PET_S, SSAM_TTC_S, attention_at
 
 HARD_BRAKING_MPS2 = -3.0
 """A deceleration stronger than this is hard braking, m/s²."""
@@ -39,9 +39,9 @@ class ConflictThresholds:
     """DRAC conflict: maximum DRAC above this, m/s²."""
     pet_s: float = 2.0
     """PET conflict: PET below this, s."""
-    ssam_ttc_s: float = 1.5
+    ssam_ttc_s: float = SSAM_TTC_S
     """FHWA SSAM's default: minimum TTC at or below this, s."""
-    ssam_pet_s: float = 5.0
+    ssam_pet_s: float = SSAM_PET_S
     """FHWA SSAM's default: PET at or below this, s."""
 
     def __post_init__(self):

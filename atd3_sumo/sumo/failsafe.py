@@ -74,8 +74,7 @@ def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_m
         np.maximum((lane - v) / dt_s, -cfg.limit_decel_mps2),
         np.maximum((np.asarray(zone_limit_mps, dtype=np.float64) - v) / dt_s,
                    -cfg.limit_decel_mps2),
-        np.maximum((safe_speed_mps(gap_m, leader_speed_mps, dt_s, cfg,
-                                   emergency_decel_mps2) - v) / dt_s, -b),
+        np.maximum((safe_speed_mps(gap_m, leader_speed_mps, dt_s, cfg, b) - v) / dt_s, -b),
     ])
     cmd = np.asarray(accel_mps2, dtype=np.float64)
     tightest = bounds.argmin(axis=0)

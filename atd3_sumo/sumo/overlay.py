@@ -63,16 +63,16 @@ def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
         raise ScenarioError(f"overlay {p}: unknown keys {sorted(unknown)} (known: "
                             f"{list(OVERLAY_KEYS)})")
     net = sumolib.net.readNet(str(scenario.net_path), withInternal=True)
-    items = [(key, k, item) for key in ("zones", "ad_segments")
+    # (key, where, item, edge): every item named once, its edge found once
+    items = [(key, f"overlay {p}: {key}[{k}]", item)
+             for key in ("zones", "ad_segments")
              for k, item in enumerate(_list(raw.get(key, []), f"overlay {p}: {key}"))]
     if raw.get("hotspot") is not None:
-        items.append(("hotspot", None, raw["hotspot"]))
-    where = {id(item): f"overlay {p}: {key}" + ("" if k is None else f"[{k}]")
-             for key, k, item in items}
-    edges = {id(item): _edge_of(item, net, where[id(item)]) for _, _, item in items}
+        items.append(("hotspot", f"overlay {p}: hotspot", raw["hotspot"]))
+    items = [(key, w, item, _edge_of(item, net, w)) for key, w, item in items]
     corridor_edges = raw.get("corridor")
     if corridor_edges is None:
-        found = sorted(set(edges.values()))
+        found = sorted({edge for *_, edge in items})
         if len(found) > 1:
             raise ScenarioError(f"overlay {p}: its items lie on edges {found}: list them in "
                                 "driving order as 'corridor'")
@@ -81,8 +81,7 @@ def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
     laid = replace(scenario, mainline=corridor_edges)
     corridor = Corridor.of(laid)
     placed = {"zones": [], "ad_segments": [], "hotspot": None}
-    for key, _, item in items:
-        w, edge = where[id(item)], edges[id(item)]
+    for key, w, item, edge in items:
         if edge not in corridor.edge_start_m:
             raise ScenarioError(f"{w}: edge {edge!r} is not on the corridor {list(corridor_edges)}")
         pos = item.get("pos_m")
