@@ -53,6 +53,24 @@ def rmspe(sim_speed_mps: np.ndarray, obs_speed_mps: np.ndarray) -> float:
     return float(np.sqrt(np.sum((sim - obs) ** 2) / den))
 
 
+def following_ttc_drac(gap_m, follower_speed_mps, leader_speed_mps):
+    """Time to collision and deceleration rate to avoid the crash of a follower closing on
+    its leader at constant speeds (SUMO's SSM definitions for a following situation).
+
+    TTC = gap / (v_f - v_l) s and DRAC = (v_f - v_l)² / (2 gap) m/s² while closing
+    (v_f > v_l, gap > 0); otherwise TTC = inf and DRAC = 0 (no collision course). ``gap_m``
+    is bumper to bumper, m; speeds in m/s. Returns (ttc_s, drac_mps2).
+    """
+    gap = np.asarray(gap_m, dtype=float)
+    closing = np.asarray(follower_speed_mps, dtype=float) - np.asarray(leader_speed_mps,
+                                                                       dtype=float)
+    on_course = (closing > 0) & (gap > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ttc = np.where(on_course, gap / closing, np.inf)
+        drac = np.where(on_course, closing**2 / (2 * gap), 0.0)
+    return ttc, drac
+
+
 def observed_accel(speed_mps: np.ndarray, dt_s: float) -> np.ndarray:
     """Forward-difference acceleration a(t) = (V(t+1) - V(t)) / dt along the last axis.
 

@@ -99,6 +99,9 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the samples and the peak here")
     ap.add_argument("--no-ssm", action="store_true", help="the learned run without SUMO's SSM "
                     "device (`atd3-sumo run --no-ssm`)")
+    ap.add_argument("--ssm-engine", choices=("sumo", "following"), default="sumo",
+                    help="who measures conflicts in the learned run (`atd3-sumo run "
+                    "--ssm-engine`)")
     ap.add_argument("--plain-sumo", action="store_true", help="run the plain sumo binary on "
                     "the runner's command line instead (SUMO's own share of the memory)")
     ap.add_argument("--sumo-option", nargs=2, action="append", default=[],
@@ -115,7 +118,8 @@ def main() -> None:
         else:
             cmd = [sys.executable, "-c", "import sys, atd3_sumo.cli as c; sys.exit(c.main())",
                    "run", str(scenario), "--duration", str(args.hours * 3600),
-                   "--no-progress", "--out", str(out), *(["--no-ssm"] if args.no_ssm else [])]
+                   "--no-progress", "--out", str(out), "--ssm-engine", args.ssm_engine,
+                   *(["--no-ssm"] if args.no_ssm else [])]
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
         t0 = time.monotonic()
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -142,7 +146,8 @@ def main() -> None:
             summary = json.loads((out / "summary.json").read_text())
             run = {"simulated_s": summary["completed_steps"] * 0.1,
                    "interrupted": summary["interrupted"], "trace_rows": summary["trace_rows"],
-                   "vehicles": summary["vehicles"], "wall_s": summary["wall_time_s"]}
+                   "vehicles": summary["vehicles"], "wall_s": summary["wall_time_s"],
+                   "ssm": summary["ssm"]}
         sizes = {p.name: p.stat().st_size for p in out.iterdir()}
     n = len(samples)
     marks = {f"{q}%": samples[min(n - 1, n * q // 100)] for q in (10, 25, 50, 75, 100)} if n \

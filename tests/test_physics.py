@@ -5,6 +5,7 @@ import pytest
 
 from atd3_sumo.physics import (
     IDMParams,
+    following_ttc_drac,
     idm_accel,
     kinematic_step,
     observed_accel,
@@ -25,6 +26,15 @@ def test_kinematic_step_does_not_reverse():
     v, _, _ = kinematic_step(np.array([0.3]), np.array([5.0]), np.array([0.0]), np.array([0.0]),
                              np.array([-7.5]), 0.1)
     assert v[0] == 0.0
+
+
+def test_following_ttc_drac_by_hand():
+    # closing at 5 m/s on a 20 m gap: 4 s to collision, 25 / 40 m/s² to avoid it
+    ttc, drac = following_ttc_drac([20.0, 20.0, 20.0, 0.0], [15.0, 10.0, 8.0, 5.0],
+                                   [10.0, 10.0, 10.0, 0.0])
+    assert ttc[0] == pytest.approx(4.0) and drac[0] == pytest.approx(0.625)
+    # equal speeds, an opening gap, and a gap already closed: no collision course
+    assert np.isinf(ttc[1:]).all() and (drac[1:] == 0).all()
 
 
 def test_rmspe_by_hand():

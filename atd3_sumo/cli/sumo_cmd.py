@@ -11,7 +11,7 @@ from pathlib import Path
 from atd3_sumo.cli import options
 from atd3_sumo.shipped import POLICY_PATH as SHIPPED_POLICY
 from atd3_sumo.sumo.controller import ENVELOPE_MODES
-from atd3_sumo.sumo.runner import SSMConfig
+from atd3_sumo.sumo.runner import SSM_ENGINES, SSMConfig
 from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S
 
 DEMO_SCENARIO = "highway"
@@ -40,10 +40,17 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds (default: the scenario's)")
     p.add_argument("--csv", action="store_true", help="traces as CSV instead of Parquet")
     p.add_argument("--ssm-range", type=options.positive_float, default=SSMConfig.range_m,
-                   help="range of SUMO's SSM device, m (default %(default)g; a shorter one "
-                   "holds less memory in long congested runs)")
-    p.add_argument("--no-ssm", action="store_true", help="no SSM device (no conflicts, "
-                   "far less memory in long congested runs)")
+                   help="distance within which conflicts are looked for, m (default "
+                   "%(default)g; with SUMO's device a shorter one holds less memory in long "
+                   "congested runs)")
+    p.add_argument("--ssm-engine", choices=SSM_ENGINES, default=SSMConfig.engine,
+                   help="who measures conflicts: 'sumo' (SUMO's SSM device: following, "
+                   "merging and crossing conflicts with PET; its memory grows with every "
+                   "encounter's history) or 'following' (car-following TTC and DRAC of leader "
+                   "pairs, in memory that does not grow: for long runs; no PET) "
+                   "(default %(default)s)")
+    p.add_argument("--no-ssm", action="store_true", help="no conflicts measured (far less "
+                   "memory in long congested runs with SUMO's device)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _envelope_option(p)
 
@@ -58,7 +65,7 @@ def _run_config(args):
     from atd3_sumo.sumo.controller import ControllerConfig
     from atd3_sumo.sumo.runner import RunConfig
 
-    ssm = None if args.no_ssm else SSMConfig(range_m=args.ssm_range)
+    ssm = None if args.no_ssm else SSMConfig(engine=args.ssm_engine, range_m=args.ssm_range)
     return RunConfig(seed=args.seed, share=args.share, duration_s=args.duration, csv=args.csv,
                      ssm=ssm,
                      progress=not args.no_progress,

@@ -116,13 +116,15 @@ class LearnedDrivers:
         """Every collision SUMO reported (:data:`atd3_sumo.sumo.outputs.COLLISION_COLUMNS`)."""
         self._learned: list[tuple] = []
         self._learned_ids: set[str] = set()
+        self.time_s = math.nan
+        """Simulated time of the state the last :meth:`step` read, s (FCD's label)."""
 
     def step(self) -> dict:
         """Observe, decide and command every learned driver for the state SUMO has just
         reached; returns this step's trace columns (see LearnedDriverController.step)."""
         sumo = self.sumo
         # getTime() has moved on to the next step; FCD labels this state a step earlier
-        t = round(sumo.simulation.getTime() - self.dt_s, 6)
+        t = self.time_s = round(sumo.simulation.getTime() - self.dt_s, 6)
         departed = sumo.simulation.getDepartedIDList()
         arrived = sumo.simulation.getArrivedIDList()
         self.vehicles += len(departed)

@@ -39,6 +39,7 @@ from pathlib import Path
 
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.controller import ControllerConfig, LearnedDriverController
+from atd3_sumo.sumo.following_conflicts import FollowingConflicts
 from atd3_sumo.sumo.geometry import Corridor
 from atd3_sumo.sumo.learned_drivers import LearnedDrivers
 from atd3_sumo.sumo.outputs import (
@@ -66,10 +67,20 @@ def require_libsumo():
     return libsumo
 
 
+SSM_ENGINES = ("sumo", "following")
+"""Who measures conflicts: SUMO's SSM device, or :mod:`atd3_sumo.sumo.following_conflicts`
+(leader pairs, flat memory, no PET)."""
+
+
 @dataclass(frozen=True)
 class SSMConfig:
-    """The SSM device's settings."""
+    """Surrogate safety measures: who measures them, and their settings."""
 
+    engine: str = "sumo"
+    """'sumo': SUMO's SSM device (following, merging and crossing conflicts, with PET; it
+    keeps every encounter's history, most of a long congested run's memory); 'following':
+    car-following conflicts of leader pairs, measured as the run goes in memory that does
+    not grow (no PET)."""
     range_m: float = 50.0
     """Distance within which other vehicles are scanned for conflicts, m."""
     ttc_threshold_s: float = 3.0
@@ -77,7 +88,11 @@ class SSMConfig:
     drac_threshold_mps2: float = 3.0
     """... or DRAC rises above this, m/s²."""
     pet_threshold_s: float = 2.0
-    """... or PET falls below this, s."""
+    """... or PET falls below this, s (SUMO's device only)."""
+
+    def __post_init__(self):
+        if self.engine not in SSM_ENGINES:
+            raise ValueError(f"SSM engine {self.engine!r} is not one of {SSM_ENGINES}")
 
 
 COLLISION_ACTIONS = ("none", "warn", "teleport", "remove")
@@ -143,7 +158,8 @@ def output_options(staging: Path, ssm: SSMConfig | None, taken=frozenset()) -> l
         opts += ["--fcd-output", str(staging / FCD_CSV), "--precision", "6"]
     if "collision-output" not in taken:
         opts += ["--collision-output", str(staging / "collisions.xml")]
-    if ssm is not None and not any(o.startswith("device.ssm.") for o in taken):
+    if ssm is not None and ssm.engine == "sumo" and \
+            not any(o.startswith("device.ssm.") for o in taken):
         opts += ["--device.ssm.probability", "1", "--device.ssm.deterministic", "true",
                  "--device.ssm.measures", "TTC DRAC PET",
                  "--device.ssm.thresholds", f"{ssm.ttc_threshold_s} {ssm.drac_threshold_mps2} "
@@ -359,6 +375,9 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
                 from atd3_sumo.sumo.gui import attention_colours
 
                 colour = partial(attention_colours, history_steps=policy.history_steps)
+            meter = (FollowingConflicts(cfg.ssm.range_m, cfg.ssm.ttc_threshold_s,
+                                        cfg.ssm.drac_threshold_mps2, sumo)
+                     if cfg.ssm is not None and cfg.ssm.engine == "following" else None)
             drivers = LearnedDrivers(policy, launch.vtypes, launch.share, seed=seed,
                                      scenario=scenario, traces_dir=staging, csv=cfg.csv,
                                      config=cfg.controller, sumo=sumo,
@@ -380,6 +399,8 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
                     break
                 hook.after_step(k, drivers.controller)
                 drivers.step()
+                if meter is not None:
+                    meter.step(drivers.time_s)
                 completed = k = k + 1
                 bar.update()
                 if fcd is not None and completed % cfg.block_steps == 0:
@@ -402,11 +423,12 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
     s = cfg.ssm
     if s is None:
         ssm = "off (no SSM device in this run)"
-    elif (staging / "ssm.xml").is_file():
-        conflicts = read_ssm_conflicts(staging / "ssm.xml")
+    elif meter is not None or (staging / "ssm.xml").is_file():
+        conflicts = meter.close() if meter is not None else \
+            read_ssm_conflicts(staging / "ssm.xml")
         conflicts.to_csv(staging / "ssm_conflicts.csv", index=False)
-        ssm = ssm_summary(conflicts, s.ttc_threshold_s, s.drac_threshold_mps2,
-                          s.pet_threshold_s)
+        ssm = {"engine": s.engine} | ssm_summary(
+            conflicts, s.ttc_threshold_s, s.drac_threshold_mps2, s.pet_threshold_s)
     else:
         ssm = "the configuration's own SSM device (its own file)"
     import pandas as pd
