@@ -12,11 +12,15 @@ Measured, each in its own fresh process (so its peak RSS is its own):
   against plain SUMO), per FCD row;
 - ``sumo``: the plain ``sumo`` binary with the same network, demand and outputs (the
   runner's own command line), per vehicle-step, its start-up removed (a 1-step run);
-- ``inference``: ``Policy.act`` alone on a batch of N, with 1 and 2 intra-op threads;
+- ``inference``: ``Policy.act`` alone on a batch of N, with 1 and 2 intra-op threads
+  (runs use one: two change the actor's float results in the last bits at some N, so a run
+  would no longer repeat exactly);
 - ``floor`` = sumo + the faster inference; ``ratio`` = learned / floor;
 - ``flow``: a Flow-style loop (socket TraCI, per-vehicle getters, one actor call per
   vehicle, B = 1, no outputs) at N <= 500, over fewer steps (it is slow).
 
+Every measurement is taken ``--repeat`` times (default 3), the rounds interleaved, and each
+figure is the median; the ratio of every round is printed too, so the noise shows.
 Not a test: timings depend on the machine; compare the ratios of one run.
 
     .venv/bin/python benchmarks/sumo_speed.py --counts 100 500 1000 --json speed.json
@@ -194,16 +198,30 @@ def _in_fresh_process(fn, *args):
         return pool.apply(fn, args)
 
 
+def _median_run(results: list[dict]) -> dict:
+    """The repeat whose µs per vehicle-step is the median (odd counts: a real run)."""
+    return sorted(results, key=lambda r: r["us_per_vehicle_step"])[len(results) // 2]
+
+
 def measure(n: int, args) -> dict:
-    """Every measurement for one N (each in its own process, one after the other)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        policy = str(args.policy)
-        learned = _in_fresh_process(measure_run, n, 1.0, args.duration, tmp, policy)
-        runner0 = _in_fresh_process(measure_run, n, 0.0, args.duration, tmp, policy)
-        plain = _in_fresh_process(measure_sumo, n, args.duration, tmp)
-        infer = _in_fresh_process(measure_inference, n, policy)
-        flow = (_in_fresh_process(measure_flow, n, args.flow_steps, tmp, policy)
-                if n <= args.flow_max else None)
+    """Every measurement for one N (each in its own process, one after the other; with
+    ``--repeat R`` the R rounds are interleaved and each figure is its median)."""
+    rounds = {"learned": [], "runner0": [], "plain": [], "infer": [], "flow": []}
+    policy = str(args.policy)
+    for _ in range(args.repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            rounds["learned"].append(_in_fresh_process(measure_run, n, 1.0, args.duration,
+                                                       tmp, policy))
+            rounds["runner0"].append(_in_fresh_process(measure_run, n, 0.0, args.duration,
+                                                       tmp, policy))
+            rounds["plain"].append(_in_fresh_process(measure_sumo, n, args.duration, tmp))
+            rounds["infer"].append(_in_fresh_process(measure_inference, n, policy))
+            if n <= args.flow_max:
+                rounds["flow"].append(_in_fresh_process(measure_flow, n, args.flow_steps, tmp,
+                                                        policy))
+    learned, runner0, plain = (_median_run(rounds[k]) for k in ("learned", "runner0", "plain"))
+    flow = _median_run(rounds["flow"]) if rounds["flow"] else None
+    infer = {k: float(np.median([r[k] for r in rounds["infer"]])) for k in rounds["infer"][0]}
     best_infer = min(infer.values())
     floor = plain["us_per_vehicle_step"] + best_infer
     return {"n": n, "inserted": learned["inserted"],
@@ -217,6 +235,10 @@ def measure(n: int, args) -> dict:
             "flow_over_learned": (None if flow is None
                                   else flow["us_per_vehicle_step"]
                                   / learned["us_per_vehicle_step"]),
+            "ratio_to_floor_rounds": [
+                r["us_per_vehicle_step"] / (p["us_per_vehicle_step"] + min(i.values()))
+                for r, p, i in zip(rounds["learned"], rounds["plain"], rounds["infer"],
+                                   strict=True)],
             "peak_rss_mb": {"learned": learned["peak_rss_mb"],
                             "runner_share0": runner0["peak_rss_mb"],
                             "sumo": plain["peak_rss_mb"]}}
@@ -234,13 +256,15 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0, help="simulated s per run")
     ap.add_argument("--flow-steps", type=int, default=50, help="steps of the Flow-style loop")
     ap.add_argument("--flow-max", type=int, default=500, help="largest N for the Flow loop")
+    ap.add_argument("--repeat", type=int, default=3, help="rounds of every measurement; "
+                    "each figure is the median (default %(default)s)")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     rows = []
     print("| N (inserted) | learned µs/veh-step | runner share 0 | plain sumo | inference "
           "1 / 2 threads | floor | learned / floor | Flow loop | Flow / learned | "
-          "peak RSS learned MB |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "peak RSS learned MB | learned / floor, each round |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in args.counts:
         r = measure(n, args)
         if r["inserted"] != n or r["learned_at_once"] != n:
@@ -252,10 +276,10 @@ def main() -> None:
               f"| {r['sumo_us']:.1f} | {inf['threads_1_us_per_vehicle']:.1f} / "
               f"{inf['threads_2_us_per_vehicle']:.1f} | {r['floor_us']:.1f} | "
               f"{r['ratio_to_floor']:.2f} | {_fmt(r['flow_us'])} | "
-              f"{_fmt(r['flow_over_learned'])} | {r['peak_rss_mb']['learned']:.0f} |",
-              flush=True)
+              f"{_fmt(r['flow_over_learned'])} | {r['peak_rss_mb']['learned']:.0f} | "
+              f"{', '.join(f'{x:.2f}' for x in r['ratio_to_floor_rounds'])} |", flush=True)
     if args.json:
-        args.json.write_text(json.dumps({"duration_s": args.duration,
+        args.json.write_text(json.dumps({"duration_s": args.duration, "repeat": args.repeat,
                                          "flow_steps": args.flow_steps, "rows": rows},
                                         indent=2) + "\n")
 
