@@ -1,0 +1,67 @@
+"""The two conflict engines on one run: SUMO's SSM device against the leader-pair meter.
+
+Runs a shipped scenario twice with the same seed (the traffic is the same: the SSM device
+does not act on it), once per ``--ssm-engine``, and compares their conflicts pair by pair:
+how many of the device's conflicting pairs the meter finds, whether their minimum TTCs
+agree, what the others look like, and the wall time of each run.
+
+    .venv/bin/python benchmarks/ssm_engines.py --scenario highway --duration 600
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from atd3_sumo.policy_file import load_policy
+from atd3_sumo.shipped import POLICY_PATH
+from atd3_sumo.sumo.runner import SSM_ENGINES, RunConfig, SSMConfig, run_scenario
+from atd3_sumo.sumo.scenario import load_scenario
+
+
+def compare(scenario: str, duration_s: float, seed: int) -> dict:
+    """Run both engines; their conflicts joined by pair."""
+    policy = load_policy(POLICY_PATH)
+    runs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for engine in SSM_ENGINES:
+            t0 = time.perf_counter()
+            summary = run_scenario(load_scenario(scenario), policy, Path(tmp) / engine,
+                                   RunConfig(seed=seed, duration_s=duration_s, progress=False,
+                                             ssm=SSMConfig(engine=engine)))
+            runs[engine] = {"wall_s": time.perf_counter() - t0, "ssm": summary["ssm"],
+                            "conflicts": pd.read_csv(Path(tmp) / engine / "ssm_conflicts.csv")}
+    by_pair = {e: r["conflicts"].groupby(["vehicle_a", "vehicle_b"])["min_ttc_s"].min()
+               for e, r in runs.items()}
+    joined = pd.concat(by_pair, axis=1)
+    both = joined.dropna()
+    sumo_only = joined[joined["following"].isna()]["sumo"]
+    return {
+        "scenario": scenario, "duration_s": duration_s, "seed": seed,
+        "wall_s": {e: round(r["wall_s"], 1) for e, r in runs.items()},
+        "conflicts": {e: int(len(r["conflicts"])) for e, r in runs.items()},
+        "pairs": {e: int(len(p)) for e, p in by_pair.items()},
+        "pairs_in_both": int(len(both)),
+        "max_min_ttc_difference_s": float((both["sumo"] - both["following"]).abs().max())
+        if len(both) else None,
+        "sumo_only_min_ttc_s": sumo_only.describe().to_dict() if len(sumo_only) else None,
+        "following_only_pairs": int(joined["sumo"].isna().sum()),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="highway")
+    ap.add_argument("--duration", type=float, default=600.0, help="simulated s")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    print(json.dumps(compare(args.scenario, args.duration, args.seed), indent=1))
+
+
+if __name__ == "__main__":
+    main()
