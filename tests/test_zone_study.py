@@ -222,8 +222,9 @@ def test_interrupted_study_keeps_finished_runs_and_resumes(tmp_path):
     code = "import sys, atd3_sumo.cli as c; sys.exit(c.main(sys.argv[1:]))"
     p = subprocess.Popen([sys.executable, "-c", code, *args], env=env, cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
+    deadline = time.time() + 600  # generous: a loaded machine runs the first run slowly
     while not list((out / "runs").glob("*.json")) and time.time() < deadline:
+        assert p.poll() is None, p.communicate()[1]
         time.sleep(0.2)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
