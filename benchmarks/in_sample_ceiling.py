@@ -13,7 +13,7 @@ steps). It bounds what training on other drivers can reach with the same model:
 Compare with IDM-CMA and the shipped policy in the README's per-site table, and with
 IDM-oracle (one IDM per test driver), which removes what a shared model cannot.
 
-    .venv/bin/python benchmarks/in_sample_ceiling.py [--updates 1200] [--json FILE]
+    .venv/bin/python benchmarks/in_sample_ceiling.py [--updates 1200] [--hidden H] [--json FILE]
 """
 
 from __future__ import annotations
@@ -42,6 +42,8 @@ def per_site_rmspe_pct(model, episodes, history: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=1200, help="Adam updates of the recipe")
+    ap.add_argument("--hidden", type=int, help="the actor's hidden size (default: the "
+                    "recipe's)")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     from atd3_sumo.data.prepare import load_split
@@ -56,6 +58,8 @@ def main() -> None:
     train, test = load_split("train"), load_split("test")
     config = ClosedLoopConfig()
     config = replace(config, phases=((config.phases[0][0], args.updates),))
+    if args.hidden:
+        config = replace(config, actor=replace(config.actor, hidden_size=args.hidden))
     history = warmup_steps(config.actor.history_steps)
     idm = calibrate_cma(test, history=history)
     results = {"shared IDM fitted to the test drivers": per_site_rmspe_pct(
@@ -68,7 +72,9 @@ def main() -> None:
         print(f"{name}: " + ", ".join(f"{k} {v:.2f} %" for k, v in r.items()
                                       if k != "collisions") + f", {r['collisions']} collisions")
     if args.json:
-        args.json.write_text(json.dumps({"updates": args.updates, "results": results},
+        args.json.write_text(json.dumps({"updates": args.updates,
+                                         "hidden": config.actor.hidden_size,
+                                         "results": results},
                                         indent=1) + "\n")
 
 
