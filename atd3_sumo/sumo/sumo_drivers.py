@@ -94,6 +94,8 @@ class SumoDriverEffects:
         that departed in it (those with a driverstate device can be distracted)."""
         self._sumo_ids.difference_update(arrived)
         self._distractible.difference_update(arrived)
+        for vid in arrived:  # their caps, glance and awareness state (a long run's many)
+            self.forget(vid)
         self._sumo_ids.update(sumo_departed)
         if self.glances.segments:
             get = self.sumo.vehicle.getParameter
