@@ -46,8 +46,6 @@ class FollowingConflicts:
         # follower -> [leader, begin_s, end_s, min TTC s, max DRAC m/s²]
         self._open: dict[str, list] = {}
         self._conflicts: list[tuple] = []
-        self.encounters = 0
-        """Encounters that have ended so far (conflicts or not)."""
 
     def step(self, time_s: float) -> None:
         """Read every vehicle for the state at ``time_s`` and extend the encounters."""
@@ -97,7 +95,6 @@ class FollowingConflicts:
             self._min_gap = {v: g for v, g in min_gap.items() if v in present}
 
     def _finish(self, follower: str, e: list) -> None:
-        self.encounters += 1
         leader, begin, end, ttc, drac = e
         if ttc < self.ttc_threshold_s or drac > self.drac_threshold_mps2:
             a, b = sorted((follower, leader))
