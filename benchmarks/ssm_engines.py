@@ -36,21 +36,23 @@ def compare(scenario: str, duration_s: float, seed: int) -> dict:
                                              ssm=SSMConfig(engine=engine)))
             runs[engine] = {"wall_s": time.perf_counter() - t0, "ssm": summary["ssm"],
                             "conflicts": pd.read_csv(Path(tmp) / engine / "ssm_conflicts.csv")}
+    # pairs by membership (SUMO logs PET- or DRAC-only conflicts with a NaN TTC)
     by_pair = {e: r["conflicts"].groupby(["vehicle_a", "vehicle_b"])["min_ttc_s"].min()
                for e, r in runs.items()}
-    joined = pd.concat(by_pair, axis=1)
-    both = joined.dropna()
-    sumo_only = joined[joined["following"].isna()]["sumo"]
+    sumo_pairs, following_pairs = (set(by_pair[e].index) for e in SSM_ENGINES)
+    common = sorted(sumo_pairs & following_pairs)
+    both = pd.concat({e: by_pair[e].loc[common] for e in SSM_ENGINES}, axis=1)
+    sumo_only = by_pair["sumo"].loc[sorted(sumo_pairs - following_pairs)]
     return {
         "scenario": scenario, "duration_s": duration_s, "seed": seed,
         "wall_s": {e: round(r["wall_s"], 1) for e, r in runs.items()},
         "conflicts": {e: int(len(r["conflicts"])) for e, r in runs.items()},
         "pairs": {e: int(len(p)) for e, p in by_pair.items()},
-        "pairs_in_both": int(len(both)),
+        "pairs_in_both": len(common),
         "max_min_ttc_difference_s": float((both["sumo"] - both["following"]).abs().max())
-        if len(both) else None,
+        if common else None,
         "sumo_only_min_ttc_s": sumo_only.describe().to_dict() if len(sumo_only) else None,
-        "following_only_pairs": int(joined["sumo"].isna().sum()),
+        "following_only_pairs": len(following_pairs - sumo_pairs),
     }
 
 

@@ -260,6 +260,8 @@ def main() -> None:
                     "each figure is the median (default %(default)s)")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be at least 1")
     rows = []
     print("| N (inserted) | learned µs/veh-step | runner share 0 | plain sumo | inference "
           "1 / 2 threads | floor | learned / floor | Flow loop | Flow / learned | "

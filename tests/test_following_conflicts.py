@@ -78,8 +78,14 @@ def test_following_conflict_matches_sumo_and_the_hand_calculation(road, tmp_path
     assert c.min_ttc_s == pytest.approx(ttc.min(), rel=1e-4)
     assert c.min_ttc_s < 3.0 and c.max_drac_mps2 == pytest.approx(
         (closing**2 / (2 * gap))[ttc.index].max(), rel=1e-4)
-    # the encounter: from the first step within range to the last step of the approach
+    # the encounter: from the first step within range to the end of the run (the fast car
+    # stays behind the standing one)
     assert c.begin_s == pytest.approx(ttc.index.min(), abs=0.05)
+    assert c.end_s == pytest.approx(fcd["timestep_time"].max(), abs=0.05)
+    # PET is not measured from leader pairs: null, not zero
+    assert summary["ssm"]["conflicts_by_pet"] is None
+    assert summary["ssm"]["ssam"]["pet_at_most_5s_conflicts"] is None
+    assert sumo_summary["ssm"]["conflicts_by_pet"] == 0
 
 
 def test_bad_ssm_engine_is_refused(capsys):

@@ -17,7 +17,9 @@ the DRAC threshold is a conflict, one row of
 as SUMO's device reports it; ``pet_s`` NaN).
 
 What it does not see, unlike SUMO's device: vehicles on crossing or merging paths before
-one is the other's leader (so no PET), and a leader hidden by a vehicle in between.
+one is the other's leader (so no PET), and a leader hidden by a vehicle in between. An
+encounter ends the step its follower has another leader (or none), so a one-step change of
+leader (a lane change under way) splits a pair's encounter into two records.
 """
 
 from __future__ import annotations
@@ -64,16 +66,13 @@ class FollowingConflicts:
                         g = min_gap[vid] = sumo.vehicle.getMinGap(vid)
                     if lead[1] + g <= self.range_m:
                         pairs.append((vid, lead[0], lead[1] + g))
-            except sumo.TraCIException:  # teleporting or gone: no leader this step
+            except sumo.TraCIException:  # removed since getIDList: no leader this step
                 continue
-        followers, leaders, gaps = [], [], []
-        for f, lid, g in pairs:
-            v_l = speed.get(lid)
-            if v_l is not None:
-                followers.append(f)
-                leaders.append(lid)
-                gaps.append(g)
-        ttc, drac = following_ttc_drac(np.asarray(gaps), [speed[f] for f in followers],
+        pairs = [p for p in pairs if p[1] in speed]  # a leader that could not be read: none
+        followers = [f for f, _, _ in pairs]
+        leaders = [lid for _, lid, _ in pairs]
+        ttc, drac = following_ttc_drac(np.asarray([g for _, _, g in pairs]),
+                                       [speed[f] for f in followers],
                                        [speed[lid] for lid in leaders])
         still = {}
         opened = self._open
@@ -96,10 +95,10 @@ class FollowingConflicts:
 
     def _finish(self, follower: str, e: list) -> None:
         leader, begin, end, ttc, drac = e
+        # either threshold crossed means the pair was closing: TTC finite and DRAC > 0
         if ttc < self.ttc_threshold_s or drac > self.drac_threshold_mps2:
             a, b = sorted((follower, leader))
-            self._conflicts.append((begin, end, a, b, ttc if math.isfinite(ttc) else math.nan,
-                                    drac if drac > 0 else math.nan, math.nan))
+            self._conflicts.append((begin, end, a, b, ttc, drac, math.nan))
 
     def close(self):
         """End every open encounter and return the conflicts (a DataFrame of

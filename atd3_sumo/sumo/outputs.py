@@ -320,7 +320,7 @@ def read_ssm_conflicts(path: Path) -> pd.DataFrame:
 
 
 def ssm_summary(conflicts: pd.DataFrame, ttc_threshold_s: float, drac_threshold_mps2: float,
-                pet_threshold_s: float) -> dict:
+                pet_threshold_s: float, pet_measured: bool = True) -> dict:
     """Headline safety measures of a run, each named for what it counts.
 
     SUMO logs a conflict (one record, de-duplicated across the two vehicles) while any
@@ -331,6 +331,7 @@ def ssm_summary(conflicts: pd.DataFrame, ttc_threshold_s: float, drac_threshold_
     conflict can count under several). ``ssam`` applies the FHWA SSAM thresholds
     (TTC <= 1.5 s, PET <= 5 s) to the logged records; a PET above ``pet_threshold_s`` is
     never logged, so the SSAM PET count is null unless ``pet_threshold_s`` >= 5 s.
+    ``pet_measured`` False (conflicts of leader pairs): both PET counts are null.
     """
     ttc, drac, pet = (conflicts[c].astype(float) for c in ("min_ttc_s", "max_drac_mps2",
                                                            "pet_s"))
@@ -340,12 +341,13 @@ def ssm_summary(conflicts: pd.DataFrame, ttc_threshold_s: float, drac_threshold_
         "conflicts_logged": int(len(conflicts)),
         "conflicts_by_ttc": int((ttc < ttc_threshold_s).sum()),
         "conflicts_by_drac": int((drac > drac_threshold_mps2).sum()),
-        "conflicts_by_pet": int((pet < pet_threshold_s).sum()),
+        "conflicts_by_pet": int((pet < pet_threshold_s).sum()) if pet_measured else None,
         "min_ttc_s": float(ttc.min()) if ttc.notna().any() else None,
         "ssam": {
             "ttc_at_most_1.5s_conflicts": int((ttc <= SSAM_TTC_S).sum()),
             "pet_at_most_5s_conflicts": (int((pet <= SSAM_PET_S).sum())
-                                         if pet_threshold_s >= SSAM_PET_S else None),
+                                         if pet_measured and pet_threshold_s >= SSAM_PET_S
+                                         else None),
         },
     }
 

@@ -428,7 +428,8 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
             read_ssm_conflicts(staging / "ssm.xml")
         conflicts.to_csv(staging / "ssm_conflicts.csv", index=False)
         ssm = {"engine": s.engine} | ssm_summary(
-            conflicts, s.ttc_threshold_s, s.drac_threshold_mps2, s.pet_threshold_s)
+            conflicts, s.ttc_threshold_s, s.drac_threshold_mps2, s.pet_threshold_s,
+            pet_measured=meter is None)
     else:
         ssm = "the configuration's own SSM device (its own file)"
     import pandas as pd
