@@ -26,17 +26,15 @@ from pathlib import Path
 import numpy as np
 
 
-def per_site_rmspe_pct(model, episodes, history: int) -> dict:
+def per_site(model, episodes, history: int) -> dict:
+    """RMSPE per site, % (10 + 400 protocol), and collisions."""
     from atd3_sumo.envs.rollout import rollout
-    from atd3_sumo.physics import rmspe
+    from atd3_sumo.evaluation.report import score_by_site
 
-    result = rollout(model, episodes, history, getattr(model, "accel_bounds_mps2",
-                                                        (-np.inf, np.inf)))
-    obs = episodes.speed_mps[:, history:]
-    out = {str(s): 100 * rmspe(result.speed_mps[episodes.site == s], obs[episodes.site == s])
-           for s in np.unique(episodes.site)}
-    out["collisions"] = int(result.collided.sum())
-    return out
+    bounds = getattr(model, "accel_bounds_mps2", (-np.inf, np.inf))
+    m = score_by_site(rollout(model, episodes, history, bounds), episodes, history)
+    return {**{s: 100 * v["rmspe"] for s, v in m["per_site"].items()},
+            "collisions": m["collisions"]}
 
 
 def main() -> None:
@@ -62,11 +60,11 @@ def main() -> None:
         config = replace(config, actor=replace(config.actor, hidden_size=args.hidden))
     history = warmup_steps(config.actor.history_steps)
     idm = calibrate_cma(test, history=history)
-    results = {"shared IDM fitted to the test drivers": per_site_rmspe_pct(
+    results = {"shared IDM fitted to the test drivers": per_site(
         IDMDriver(idm.params), test, history)}
     fitted = train_closed_loop(config, recording_windows("test", config.window_stride_steps),
                                train, test)
-    results["shipped recipe fitted to the test drivers"] = per_site_rmspe_pct(
+    results["shipped recipe fitted to the test drivers"] = per_site(
         fitted.policy, test, history)
     for name, r in results.items():
         print(f"{name}: " + ", ".join(f"{k} {v:.2f} %" for k, v in r.items()

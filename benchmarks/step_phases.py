@@ -7,18 +7,23 @@ inference inside it) / command / record, the run tally, the trace writer and the
 conversion. A clock per call, not a profiler: per-call overhead is about a microsecond a
 call, and the phases are called once per step, so the figures are the run's own.
 
+Then the cost of one libsumo getter on the same ring, through libsumo's Python wrapper
+(which the controller calls) and through the C++ function beneath it: what bypassing the
+wrapper would save.
+
     .venv/bin/python benchmarks/step_phases.py --n 1000
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from collections import Counter
 from pathlib import Path
 
-from sumo_speed import SHIPPED, measure_run  # the sibling script (benchmarks/ is on sys.path)
+from sumo_speed import SHIPPED, build_ring, measure_run  # the sibling script (benchmarks/ is on sys.path)
 
 PHASES = {
     "SUMO's step (FCD, SSM)": ("libsumo", "simulationStep"),
@@ -64,6 +69,38 @@ def timed_run(n: int, duration_s: float) -> tuple[dict, Counter]:
     return result, spent
 
 
+def getter_cost_us(n: int) -> dict:
+    """µs per ``getSpeed`` call over the N vehicles of the ring (best of 5 passes), through
+    libsumo's wrapper and unwrapped."""
+    import libsumo
+
+    from atd3_sumo.sumo.geometry import Corridor
+    from atd3_sumo.sumo.scenario import write_demand
+
+    with tempfile.TemporaryDirectory() as tmp:
+        scenario = build_ring(n, Path(tmp) / "net")
+        demand = write_demand(scenario, 1.0, Path(tmp) / "demand.rou.xml", 10.0,
+                              Corridor.of(scenario).edge_length_m)
+        libsumo.start(["sumo", "--net-file", str(scenario.net_path), "--route-files",
+                       str(demand), "--step-length", "0.1", "--no-step-log", "true"])
+        try:
+            libsumo.simulationStep()
+            ids = libsumo.vehicle.getIDList()
+            out = {}
+            for name, get in (("wrapped", libsumo.vehicle.getSpeed),
+                              ("unwrapped", libsumo._libsumo.vehicle_getSpeed)):
+                best = math.inf
+                for _ in range(5):
+                    t0 = time.perf_counter()
+                    for vid in ids:
+                        get(vid)
+                    best = min(best, time.perf_counter() - t0)
+                out[name] = 1e6 * best / len(ids)
+        finally:
+            libsumo.close()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000, help="learned vehicles on the ring")
@@ -79,6 +116,9 @@ def main() -> None:
     accounted = sum(v for k, v in spent.items() if not k.startswith("  "))
     rest = result["us_per_vehicle_step"] - 1e6 * accounted / rows
     print(f"| the rest (the runner's loop, departures and arrivals, collisions) | {rest:.2f} |")
+    cost = getter_cost_us(args.n)
+    print(f"getSpeed on {args.n} vehicles: {cost['wrapped']:.2f} µs through libsumo's wrapper, "
+          f"{cost['unwrapped']:.2f} µs unwrapped")
 
 
 if __name__ == "__main__":

@@ -128,7 +128,8 @@ def measure_sumo(n: int, duration_s: float, tmp: str) -> dict:
 
 
 def measure_inference(n: int, policy_path: str, seconds: float = 1.0) -> dict:
-    """Policy.act alone on a batch of n plausible states, 1 and 2 intra-op threads."""
+    """Policy.act alone on a batch of n plausible states, 1 and 2 intra-op threads: µs per
+    vehicle for each, and how far the two threads' accelerations differ from one's."""
     import torch
 
     from atd3_sumo.policy_file import load_policy
@@ -138,9 +139,10 @@ def measure_inference(n: int, policy_path: str, seconds: float = 1.0) -> dict:
     states = np.stack([10 + rng.normal(0, 2, (n, policy.history_steps)),
                        rng.normal(0, 1, (n, policy.history_steps)),
                        20 + rng.normal(0, 5, (n, policy.history_steps))], -1)
-    out = {}
+    out, accel = {}, {}
     for threads in (1, 2):
         torch.set_num_threads(threads)
+        accel[threads] = policy.act(states).accel_mps2
         for _ in range(5):
             policy.act(states)
         reps, t0 = 0, time.perf_counter()
@@ -148,7 +150,8 @@ def measure_inference(n: int, policy_path: str, seconds: float = 1.0) -> dict:
             policy.act(states)
             reps += 1
         out[f"threads_{threads}_us_per_vehicle"] = 1e6 * (time.perf_counter() - t0) / (reps * n)
-    return out
+    return {"us_per_vehicle": out,
+            "two_threads_max_difference_mps2": float(np.abs(accel[2] - accel[1]).max())}
 
 
 def measure_flow(n: int, steps: int, tmp: str, policy_path: str) -> dict:
@@ -221,7 +224,8 @@ def measure(n: int, args) -> dict:
                                                         policy))
     learned, runner0, plain = (_median_run(rounds[k]) for k in ("learned", "runner0", "plain"))
     flow = _median_run(rounds["flow"]) if rounds["flow"] else None
-    infer = {k: float(np.median([r[k] for r in rounds["infer"]])) for k in rounds["infer"][0]}
+    infer = {k: float(np.median([r["us_per_vehicle"][k] for r in rounds["infer"]]))
+             for k in rounds["infer"][0]["us_per_vehicle"]}
     best_infer = min(infer.values())
     floor = plain["us_per_vehicle_step"] + best_infer
     return {"n": n, "inserted": learned["inserted"],
@@ -230,13 +234,16 @@ def measure(n: int, args) -> dict:
             "learned_finalize_s": learned["finalize_s"],
             "runner_share0_us": runner0["us_per_vehicle_step"],
             "sumo_us": plain["us_per_vehicle_step"], "inference_us": infer,
+            "two_threads_max_difference_mps2": max(
+                r["two_threads_max_difference_mps2"] for r in rounds["infer"]),
             "floor_us": floor, "ratio_to_floor": learned["us_per_vehicle_step"] / floor,
             "flow_us": None if flow is None else flow["us_per_vehicle_step"],
             "flow_over_learned": (None if flow is None
                                   else flow["us_per_vehicle_step"]
                                   / learned["us_per_vehicle_step"]),
             "ratio_to_floor_rounds": [
-                r["us_per_vehicle_step"] / (p["us_per_vehicle_step"] + min(i.values()))
+                r["us_per_vehicle_step"] / (p["us_per_vehicle_step"]
+                                            + min(i["us_per_vehicle"].values()))
                 for r, p, i in zip(rounds["learned"], rounds["plain"], rounds["infer"],
                                    strict=True)],
             "peak_rss_mb": {"learned": learned["peak_rss_mb"],
@@ -280,6 +287,9 @@ def main() -> None:
               f"{r['ratio_to_floor']:.2f} | {_fmt(r['flow_us'])} | "
               f"{_fmt(r['flow_over_learned'])} | {r['peak_rss_mb']['learned']:.0f} | "
               f"{', '.join(f'{x:.2f}' for x in r['ratio_to_floor_rounds'])} |", flush=True)
+    print("two intra-op threads against one, largest difference in the accelerations: "
+          + ", ".join(f"N = {r['n']}: {r['two_threads_max_difference_mps2']:.2g} m/s²"
+                      for r in rows))
     if args.json:
         args.json.write_text(json.dumps({"duration_s": args.duration, "repeat": args.repeat,
                                          "flow_steps": args.flow_steps, "rows": rows},

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.envs.rollout import rollout
+from atd3_sumo.envs.rollout import Rollout, rollout
 from atd3_sumo.evaluation.closed_loop import score
 from atd3_sumo.observation import warmup_steps
 from atd3_sumo.policy_file import Policy
@@ -21,7 +21,12 @@ def evaluate_by_site(policy: Policy, episodes: EpisodeSet) -> dict:
     if len(episodes) == 0:
         raise ValueError("no episodes to evaluate")
     history = warmup_steps(policy.history_steps)
-    result = rollout(policy, episodes, history, policy.accel_bounds_mps2)
+    return score_by_site(rollout(policy, episodes, history, policy.accel_bounds_mps2),
+                         episodes, history)
+
+
+def score_by_site(result: Rollout, episodes: EpisodeSet, history: int) -> dict:
+    """The metrics of :func:`evaluate_by_site` for a rollout of any driver model."""
     pooled = score(result, episodes, history).to_json()
     pooled["per_site"] = {}
     for site in np.unique(episodes.site):

@@ -72,7 +72,6 @@ from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes
 from atd3_sumo.sumo.geometry import Corridor
 from atd3_sumo.sumo.scenario import Scenario, zone_speed_limit_mps
 from atd3_sumo.sumo.sumo_drivers import MaxSpeedCaps
-from atd3_sumo.sumo.vehicle_calls import vehicle_calls
 
 LEARNED_SPEED_MODE = 32
 """All of SUMO's speed checks off, so setAcceleration is applied exactly."""
@@ -112,7 +111,6 @@ class LearnedDriverController:
         if sumo is None:
             import libsumo as sumo
         self.sumo = sumo
-        self._calls = vehicle_calls(sumo)
         self.policy = policy
         self.scenario = scenario
         self.corridor = corridor
@@ -281,6 +279,7 @@ class LearnedDriverController:
     def _observe(self) -> dict:
         """Read every learned vehicle and push the new observations into the windows."""
         sumo = self.sumo
+        v = sumo.vehicle
         ids, slots = self._order_arrays()
         n = len(ids)
         speed, pos = np.empty(n), np.empty(n)
@@ -288,11 +287,9 @@ class LearnedDriverController:
         code = np.zeros(n, np.int64)
         leader = np.full(n, "", dtype=object)
         keep = np.ones(n, bool)
-        calls = self._calls
-        get_speed, get_lane, get_pos, get_leader = (calls.speed, calls.lane,
-                                                    calls.lane_position, calls.leader)
+        get_speed, get_lane, get_pos, get_leader = (v.getSpeed, v.getLaneID,
+                                                    v.getLanePosition, v.getLeader)
         look, lanes = self.config.lookahead_m, self._lane_code
-        led: list[tuple[int, str, float]] = []
         for i, vid in enumerate(ids):
             try:
                 speed[i] = get_speed(vid)
@@ -311,20 +308,12 @@ class LearnedDriverController:
             c = lanes.get(lane)
             code[i] = self._lane(lane) if c is None else c
             if lead and lead[0]:
-                led.append((i, lead[0], lead[1]))
-        # a learned leader's speed was read above (most leaders, in a dense learned stream)
-        row = dict(zip(ids.tolist(), range(n)))
-        for i, lid, d in led:
-            j = row.get(lid)
-            if j is not None and keep[j]:
-                leader_speed[i] = speed[j]
-            else:
                 try:
-                    leader_speed[i] = get_speed(lid)
+                    leader_speed[i] = get_speed(lead[0])
                 except sumo.TraCIException:
                     self.faults["leader_vanished"] += 1
                     continue
-            leader[i], dist[i] = lid, d
+                leader[i], dist[i] = lead[0], lead[1]
         if not keep.all():
             ids, slots, speed, pos, dist, leader_speed, code, leader = (
                 a[keep] for a in (ids, slots, speed, pos, dist, leader_speed, code, leader))
@@ -445,7 +434,7 @@ class LearnedDriverController:
         for i in np.flatnonzero(~ready & mode):
             v.setSpeedMode(ids[i], SUMO_SPEED_MODE)
         self.learned_mode[slots] = ready
-        set_accel, dt = self._calls.set_acceleration, self.dt_s
+        set_accel, dt = v.setAcceleration, self.dt_s
         for vid, a in zip(ids[ready].tolist(), applied[ready].tolist(), strict=True):
             set_accel(vid, a, dt)
         # the caps bind whenever SUMO drives; apply() is a no-op where no zone limit

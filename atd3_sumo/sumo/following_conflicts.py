@@ -29,7 +29,6 @@ import math
 import numpy as np
 
 from atd3_sumo.physics import following_ttc_drac
-from atd3_sumo.sumo.vehicle_calls import vehicle_calls
 
 
 class FollowingConflicts:
@@ -40,7 +39,6 @@ class FollowingConflicts:
         if sumo is None:
             import libsumo as sumo
         self.sumo = sumo
-        self._calls = vehicle_calls(sumo)
         self.range_m = float(range_m)
         self.ttc_threshold_s = float(ttc_threshold_s)
         self.drac_threshold_mps2 = float(drac_threshold_mps2)
@@ -51,15 +49,16 @@ class FollowingConflicts:
 
     def step(self, time_s: float) -> None:
         """Read every vehicle for the state at ``time_s`` and extend the encounters."""
-        sumo, calls = self.sumo, self._calls
+        sumo = self.sumo
+        get_speed, get_leader = sumo.vehicle.getSpeed, sumo.vehicle.getLeader
         ids = sumo.vehicle.getIDList()
         min_gap = self._min_gap
         speed: dict[str, float] = {}
         pairs: list[tuple[str, str, float]] = []
         for vid in ids:
             try:
-                speed[vid] = calls.speed(vid)
-                lead = calls.leader(vid, self.range_m)
+                speed[vid] = get_speed(vid)
+                lead = get_leader(vid, self.range_m)
                 if lead and lead[0]:
                     g = min_gap.get(vid)
                     if g is None:

@@ -92,9 +92,7 @@ class SumoDriverEffects:
     def sync(self, arrived, sumo_departed) -> None:
         """Forget the vehicles that arrived in the last step; track the SUMO-driven ones
         that departed in it (those with a driverstate device can be distracted)."""
-        self._sumo_ids.difference_update(arrived)
-        self._distractible.difference_update(arrived)
-        for vid in arrived:  # their caps, glance and awareness state (a long run's many)
+        for vid in arrived:
             self.forget(vid)
         self._sumo_ids.update(sumo_departed)
         if self.glances.segments:
@@ -127,7 +125,9 @@ class SumoDriverEffects:
         self._seen = present
 
     def forget(self, vehicle: str) -> None:
-        """Drop a vehicle that left the simulation."""
+        """Drop everything kept about a vehicle that left the simulation."""
+        self._sumo_ids.discard(vehicle)
+        self._distractible.discard(vehicle)
         self.caps.forget(vehicle)
         self.glances.forget(vehicle)
         self._aware.pop(vehicle, None)
