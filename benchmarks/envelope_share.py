@@ -1,12 +1,9 @@
 """Share of a run's learned decisions that lie inside the policy's training envelope.
 
-Reads a run folder's ``traces.parquet`` (or ``traces.csv``) and tests the observation of
-every learned decision (speed_mps, dv_mps, gap_m) with ``TrainingEnvelope.contains``. A
-decision is a row the learned driver controlled (``control == "learned"``) or one the
-controller handed to SUMO because it was outside the envelope (``reason ==
-"out_of_envelope"``), so the share means the same whether the controller hands those
-steps over or keeps them. Also breaks the outside rows down by feature and gives the
-learned drivers' collisions from ``summary.json``.
+Reads a run folder's ``traces.parquet`` (or ``traces.csv``) and prints
+``atd3_sumo.evaluation.envelope_share`` of its learned decisions (speed_mps, dv_mps, gap_m
+tested with ``TrainingEnvelope.contains``), the outside rows broken down by feature, and
+the learned drivers' collisions from ``summary.json``.
 
     .venv/bin/python benchmarks/envelope_share.py RUN_DIR [--policy P]
 
@@ -19,42 +16,9 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
-
-from atd3_sumo.envelope import TrainingEnvelope
-from atd3_sumo.observation import FEATURES
+from atd3_sumo.evaluation.envelope_share import envelope_share, read_trace
 
 SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "atd3_ngsim.pt"
-OUT_OF_ENVELOPE = "out_of_envelope"
-"""The controller's hand-over reason for a decision outside the envelope."""
-
-
-def learned_decisions(trace: pd.DataFrame) -> pd.DataFrame:
-    """The rows where a learned driver decided, or would have but for the envelope."""
-    return trace[(trace["control"] == "learned") | (trace["reason"] == OUT_OF_ENVELOPE)]
-
-
-def envelope_share(trace: pd.DataFrame, envelope: TrainingEnvelope) -> dict:
-    """Inside share of a trace's learned decisions, and per feature the share below and
-    above the envelope's bounds (NaN share when there is no decision)."""
-    rows = learned_decisions(trace)
-    obs = rows[list(FEATURES)].to_numpy(dtype=np.float64)
-    n = len(obs)
-    out = {"decisions": n,
-           "inside_share": float(envelope.contains(obs).mean()) if n else float("nan")}
-    for j, name in enumerate(FEATURES):
-        out[f"{name}_below"] = float((obs[:, j] < envelope.low[j]).mean()) if n else float("nan")
-        out[f"{name}_above"] = float((obs[:, j] > envelope.high[j]).mean()) if n else float("nan")
-    return out
-
-
-def read_trace(run_dir: Path) -> pd.DataFrame:
-    """A run folder's trace, Parquet or CSV."""
-    for name, reader in (("traces.parquet", pd.read_parquet), ("traces.csv", pd.read_csv)):
-        if (run_dir / name).is_file():
-            return reader(run_dir / name)
-    raise FileNotFoundError(f"{run_dir} holds no traces.parquet or traces.csv")
 
 
 def main(argv: list[str] | None = None) -> None:

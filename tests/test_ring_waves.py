@@ -1,4 +1,4 @@
-"""Wave detection and wave speed of benchmarks/ring_waves.py, on synthetic space-time fields."""
+"""Wave detection and wave speed of atd3_sumo.evaluation.ring_waves, on synthetic fields."""
 
 from __future__ import annotations
 
@@ -6,15 +6,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.scenario import load_scenario
-from benchmarks.ring_waves import (
+from atd3_sumo.evaluation.ring_waves import (
     STOP_SPEED_MPS,
     ring_positions,
     speed_field,
     wave_measures,
     wave_speed,
 )
+from atd3_sumo.sumo.geometry import Corridor
+from atd3_sumo.sumo.scenario import load_scenario
 
 L_M = 230.0
 

@@ -8,11 +8,11 @@ import pandas as pd
 import pytest
 
 from atd3_sumo.cli import main
+from atd3_sumo.evaluation.envelope_share import envelope_share, read_trace
 from atd3_sumo.sumo.controller import ControllerConfig
 from atd3_sumo.sumo.outputs import trace_columns
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import load_scenario
-from benchmarks.envelope_share import envelope_share, read_trace
 
 pytestmark = pytest.mark.sumo
 
