@@ -10,11 +10,17 @@ from atd3_sumo.data.prepare import load_split
 
 
 def _compare(now, stored, where: str = "metrics") -> None:
-    """Every number of ``stored`` equals ``now`` (to float rounding), recursively."""
+    """Every number of ``stored`` equals ``now``, recursively through dicts and lists; floats
+    to 1e-6 relative, since torch picks its kernels by the CPU's instruction set and the
+    results move in the 9th digit from one CPU to the next."""
     if isinstance(stored, dict):
         assert set(now) == set(stored), where
         for key in stored:
             _compare(now[key], stored[key], f"{where}[{key!r}]")
+    elif isinstance(stored, list | tuple):
+        assert len(now) == len(stored), where
+        for k, (a, b) in enumerate(zip(now, stored, strict=True)):
+            _compare(a, b, f"{where}[{k}]")
     elif isinstance(stored, float):
         assert now == pytest.approx(stored, rel=1e-6, abs=1e-9), where
     else:
