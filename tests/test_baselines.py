@@ -8,15 +8,13 @@ import torch
 
 from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.evaluation.benchmark import (
-    METHODS,
-    RL_ACTORS,
     SUPERVISED_ACTORS,
     BenchmarkConfig,
     method_config,
 )
 from atd3_sumo.evaluation.closed_loop import evaluate
-from atd3_sumo.models.actors import build_actor
-from atd3_sumo.observation import HISTORY_STEPS
+from atd3_sumo.models.actors import ActorSpec, build_actor
+from atd3_sumo.observation import HISTORY_STEPS, ObsNormalizer
 from atd3_sumo.physics import IDMParams, idm_accel
 from atd3_sumo.training import idm_calibration
 from atd3_sumo.training.idm_calibration import (
@@ -30,8 +28,9 @@ from atd3_sumo.training.idm_calibration import (
     population_rmspe,
     unit_from_params,
 )
+from atd3_sumo.training.replay_buffer import Batch
 from atd3_sumo.training.supervised import SupervisedConfig, decision_samples, train_supervised
-from atd3_sumo.training.td3 import TD3Config
+from atd3_sumo.training.td3 import TD3Agent, TD3Config
 
 TRUE_IDM = IDMParams(desired_speed_mps=22.0, time_headway_s=1.0, min_gap_m=3.0,
                      max_accel_mps2=1.6, comfort_decel_mps2=2.0, delta=4.0)
@@ -97,32 +96,59 @@ def test_decision_samples_replay_the_observed_speed(tiny_split):
                                atol=1e-4)
 
 
-@pytest.mark.parametrize("method", [m for m in METHODS
-                                    if m in SUPERVISED_ACTORS or m in RL_ACTORS])
-def test_every_network_method_maps_states_to_one_accel_each(method):
-    cfg = method_config(BenchmarkConfig(), method, seed=0)
-    spec = cfg.actor
-    assert spec.hidden_size == 100
-    arch, history = {**SUPERVISED_ACTORS, **RL_ACTORS}[method][:2]
-    assert (spec.architecture, spec.history_steps) == (arch, history)
-    accel, beta = build_actor(spec)(torch.zeros(5, HISTORY_STEPS, 3))
+OBSERVATIONS_READ = {"ANN": 1, "ANNRT": HISTORY_STEPS, "RNN": HISTORY_STEPS,
+                     "Attn": HISTORY_STEPS, "DDPG": 1, "DDPGRT": HISTORY_STEPS,
+                     "ATD3-scratch": HISTORY_STEPS}
+"""Fu, Gao & Wu: ANN and DDPG see the current state; the RT variants, the RNN and the
+attention networks the last 1 s of observations."""
+
+
+@pytest.mark.parametrize("method", list(OBSERVATIONS_READ))
+def test_every_network_method_reads_the_observations_of_its_paper_definition(method):
+    torch.manual_seed(0)
+    actor = build_actor(method_config(BenchmarkConfig(), method, seed=0).actor)
+    states = torch.randn(5, HISTORY_STEPS, 3)
+    accel, beta = actor(states)
     assert accel.shape == (5,)
-    assert (beta is not None) == (arch == "attention")
+    # an observation older than those read cannot move the acceleration; one read does
+    for age in range(1, HISTORY_STEPS):
+        older = states.clone()
+        older[:, -1 - age] += 3.0
+        moved = not torch.allclose(actor(older)[0], accel)
+        assert moved == (age < OBSERVATIONS_READ[method]), age
+    # attention weighs the observations it reads (Attn and ATD3 are the attention actors)
+    assert (beta is not None) == (method in ("Attn", "ATD3-scratch"))
     if beta is not None:
-        assert beta.shape == (5, HISTORY_STEPS)
+        assert torch.allclose(beta.sum(dim=1), torch.ones(5))
 
 
-def test_ddpg_is_a_configuration_of_the_td3_base():
-    base = BenchmarkConfig(td3=TD3Config(epochs=7, actor_lr=3e-4))
-    atd3, ddpg, ddpgrt = (method_config(base, m, seed=2)
-                          for m in ("ATD3-scratch", "DDPG", "DDPGRT"))
-    assert atd3 == replace(base.td3, seed=2)
-    assert TD3Config.ddpg(epochs=7) == replace(TD3Config(epochs=7), n_critics=1, policy_delay=1,
-                                               target_noise_std_mps2=0.0)
-    for cfg in (ddpg, ddpgrt):
-        assert (cfg.n_critics, cfg.policy_delay, cfg.target_noise_std_mps2) == (1, 1, 0.0)
+def _updates(cfg: TD3Config, n: int, noise_seed: int) -> tuple[list[dict], TD3Agent]:
+    """``n`` updates of a fresh agent on one fixed random batch, torch's generator seeded
+    with ``noise_seed`` for them (target-policy smoothing draws from it)."""
+    torch.manual_seed(0)
+    agent = TD3Agent(cfg, ObsNormalizer.identity())
+    g = torch.Generator().manual_seed(1)
+    states, next_states = (torch.randn(32, HISTORY_STEPS, 3, generator=g) for _ in range(2))
+    batch = Batch(states, torch.randn(32, generator=g), torch.randn(32, generator=g),
+                  next_states, torch.zeros(32))
+    torch.manual_seed(noise_seed)
+    return [agent.update(batch) for _ in range(n)], agent
+
+
+def test_ddpg_methods_train_as_ddpg_and_atd3_as_td3():
+    base = BenchmarkConfig(td3=TD3Config(epochs=7, actor_lr=3e-4, critic_hidden_size=16,
+                                         actor=ActorSpec(hidden_size=16)))
+    for method in ("DDPG", "DDPGRT", "ATD3-scratch"):
+        cfg = method_config(base, method, seed=2)
         assert (cfg.epochs, cfg.actor_lr, cfg.seed) == (7, 3e-4, 2)  # the rest is shared
-    assert (ddpg.actor.history_steps, ddpgrt.actor.history_steps) == (1, HISTORY_STEPS)
+        outs, agent = _updates(cfg, 4, noise_seed=0)
+        again = _updates(cfg, 4, noise_seed=1)[1]
+        same = all(map(torch.equal, agent.critics.parameters(), again.critics.parameters()))
+        actor_updates = sum("actor_loss" in o for o in outs)
+        if method == "ATD3-scratch":  # twin critics, delayed actor, smoothed targets
+            assert (len(agent.critics), actor_updates, same) == (2, 2, False)
+        else:  # one critic, the actor at every update, deterministic targets
+            assert (len(agent.critics), actor_updates, same) == (1, 4, True)
 
 
 @pytest.mark.parametrize("method", list(SUPERVISED_ACTORS))
