@@ -46,11 +46,13 @@ class _Remove(StepHook):
             libsumo.vehicle.remove(self.vehicle)
 
 
-def test_vehicle_removed_mid_run_is_dropped_and_counted(policy, tmp_path):
+def test_vehicle_removed_mid_run_is_dropped(policy, tmp_path):
+    """A vehicle the user's own code removes leaves through SUMO's arrived list, as an
+    arrival: its trace ends, and its follower follows the vehicle ahead of it."""
     s = run_scenario(load_scenario("ring"), policy, tmp_path / "r",
                      RunConfig(seed=0, share=1.0, duration_s=6.0, progress=False,
                                controller=ALLOW), _Remove("init0.3", 30))
-    assert s["faults"]["removed_vehicles"] == 1
+    assert s["faults"]["removed_vehicles"] == 0 and s["faults"]["vanished_vehicles"] == 0
     trace = pd.read_parquet(tmp_path / "r" / "traces.parquet")
     assert trace[trace["vehicle"] == "init0.3"]["time_s"].max() < 3.05
     # its follower now follows the vehicle ahead of it
@@ -141,6 +143,10 @@ def test_collision_is_reported_under_the_chosen_action(policy, tmp_path, action)
     last = fcd[fcd["timestep_time"] == fcd["timestep_time"].max()]
     assert (len(last) < 22) == (action == "remove")  # removed vehicles are gone
     assert s["trace_rows"] == _learned_fcd_rows(tmp_path / action)
+    # a learned vehicle SUMO removed after its collision is a fault of the run
+    learned = set(pd.read_parquet(tmp_path / action / "traces.parquet")["vehicle"])
+    crashed = learned & (set(coll["collider"]) | set(coll["victim"]))
+    assert s["faults"]["removed_vehicles"] == (len(crashed) if action == "remove" else 0)
 
 
 def _cli(args: list[str]) -> subprocess.Popen:

@@ -21,8 +21,8 @@ from atd3_sumo.sumo.scenario import (
     ScenarioError,
     load_scenario,
     write_demand,
-    zone_speed_limit_mps,
 )
+from atd3_sumo.sumo.zones import zone_speed_limit_mps
 
 
 @pytest.mark.parametrize("name", ["highway", "ring", "ngsim_replay"])
@@ -34,23 +34,29 @@ def test_shipped_scenarios_load(name):
 
 
 def test_highway_is_first_class_data(policy):
-    s = load_scenario("highway")
-    corridor = Corridor.of(s)
-    assert s.hotspot.kind == "merge"
-    assert corridor.dead_end_lanes == {"B_C_0"}  # the acceleration lane
-    # the hotspot is the merge: it spans the acceleration lane B_C
-    assert s.hotspot.position_m == pytest.approx(corridor.edge_start_m["B_C"], abs=0.5)
-    assert s.hotspot.length_m == pytest.approx(corridor.edge_length_m["B_C"], abs=0.5)
-    # the zone ends 0.3 s of driving at zone speed before the hotspot (the paper's advice)
-    z = s.zones[0]
-    assert s.hotspot.position_m - z.end_m == pytest.approx(0.3 * z.speed_mps, abs=0.01)
-    # ... and every placement of the zone study (up to 10 s before it) stays clear of the ad
-    assert z.end_m - 10 * z.speed_mps - z.length_m > s.ad_segments[0].end_m
-    # NGSIM's regime: no lane lets a learned driver (who keeps to the limit) leave the
-    # speed range it was trained on, and the zone speed lies inside it too
     import sumolib
 
+    from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S
+
+    s = load_scenario("highway")
+    corridor = Corridor.of(s)
     net = sumolib.net.readNet(str(s.net_path))
+    # the lane that ends where its road goes on, read from the network's connections: the
+    # merge's acceleration lane
+    ending = {lane.getID() for e in net.getEdges() if e.getOutgoing()
+              for lane in e.getLanes() if not lane.getOutgoing()}
+    assert len(ending) == 1 and corridor.dead_end_lanes == ending
+    # the hotspot is the merge: it spans the acceleration lane's edge
+    merge = net.getLane(ending.pop()).getEdge().getID()
+    assert s.hotspot.position_m == pytest.approx(corridor.edge_start_m[merge], abs=0.5)
+    assert s.hotspot.length_m == pytest.approx(corridor.edge_length_m[merge], abs=0.5)
+    # the zone ends the paper's "0.3-second-drive distance" at zone speed before the hotspot
+    z = s.zones[0]
+    assert s.hotspot.position_m - z.end_m == pytest.approx(0.3 * z.speed_mps, abs=0.01)
+    # ... and every placement of the zone study stays clear of the ad
+    assert z.end_m - max(DEFAULT_OFFSETS_S) * z.speed_mps - z.length_m > s.ad_segments[0].end_m
+    # NGSIM's regime: no lane lets a learned driver (who keeps to the limit) leave the
+    # speed range it was trained on, and the zone speed lies inside it too
     top = policy.envelope.high[0]
     assert max(lane.getSpeed() for e in net.getEdges() for lane in e.getLanes()) <= top
     assert policy.envelope.low[0] < z.speed_mps < top

@@ -70,8 +70,14 @@ from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.distraction import GlanceProcess
 from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes
 from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.scenario import Scenario, zone_speed_limit_mps
-from atd3_sumo.sumo.sumo_drivers import MaxSpeedCaps
+from atd3_sumo.sumo.right_of_way import (
+    STOP_LINE_PREFIX,
+    SignalEntries,
+    stops_at_signal,
+    yield_reach_m,
+)
+from atd3_sumo.sumo.scenario import Scenario
+from atd3_sumo.sumo.zones import ZoneSpeedCaps, in_zone, zone_speed_limit_mps
 
 LEARNED_SPEED_MODE = 32
 """All of SUMO's speed checks off, so setAcceleration is applied exactly."""
@@ -93,17 +99,25 @@ class ControllerConfig:
     envelope: str = "handover"
     """Decisions outside the policy's training envelope: 'handover' (SUMO drives that step,
     reason out_of_envelope) or 'allow' (learned control, counted)."""
+    yield_lead_s: float = 2.0
+    """SUMO takes a driver over this long (at its speed) before its braking distance to a
+    link without priority, s (:mod:`atd3_sumo.sumo.right_of_way`)."""
+    yield_margin_m: float = 5.0
+    """... plus this distance, m."""
 
     def __post_init__(self):
         if self.envelope not in ENVELOPE_MODES:
             raise ValueError(f"envelope mode {self.envelope!r} is not one of {ENVELOPE_MODES}")
+        if not (self.yield_lead_s >= 0 and self.yield_margin_m >= 0):
+            raise ValueError(f"yield_lead_s {self.yield_lead_s} and yield_margin_m "
+                             f"{self.yield_margin_m} must not be negative")
 
 
 class LearnedDriverController:
     """Drives the learned vehicles (registered at departure) with one policy."""
 
     def __init__(self, policy: Policy, scenario: Scenario, corridor: Corridor,
-                 caps: MaxSpeedCaps, seed: int, dt_s: float = 0.1,
+                 caps: ZoneSpeedCaps, seed: int, dt_s: float = 0.1,
                  config: ControllerConfig | None = None, sumo=None):
         if abs(policy.dt_s - dt_s) > 1e-9:
             raise ValueError(f"the policy was trained at {policy.dt_s} s steps, the "
@@ -120,9 +134,18 @@ class LearnedDriverController:
         self.T = policy.history_steps
         self.glances = GlanceProcess(scenario.ad_segments, dt_s, seed)
         self.faults: Counter = Counter()
-        """Faults survived: removed_vehicles (arrived away from their route's end),
+        """Faults survived: removed_vehicles (removed by SUMO after a collision),
         vanished_vehicles (gone while being read), off_road_vehicle_steps (teleporting),
         leader_vanished."""
+        self.signals = SignalEntries()
+        """Stop lines the learned vehicles passed, and those passed on red."""
+        self.red_entries: list[tuple[str, str, int, float, str]] = []
+        """(vehicle, signal, link index, time s, who drove: 'learned' or 'sumo') of every
+        learned vehicle's passage of a stop line on red."""
+        self._has_signals = sumo.trafficlight.getIDCount() > 0
+        self._time_s = math.nan  # of the step being made
+        self._lane_path: dict[str, tuple] = {}  # internal lane -> it and its internal successors
+        self._lane_foes: dict[str, tuple] = {}  # internal lane -> its internal foe lanes
         self.window_breaks: Counter = Counter()
         """Observations after which the window was kept across a break: leader_changes
         (another leader than the step before), lane_changes (another lane of the same
@@ -136,7 +159,7 @@ class LearnedDriverController:
         # per-lane cache: lane id -> code; arrays indexed by code
         self._lane_code: dict[str, int] = {}
         self._lane_cols: dict[str, list] = {"lane": [], "edge": [], "start_m": [],
-                                            "max_mps": [], "length_m": [], "dead_end": []}
+                                            "length_m": [], "dead_end": [], "internal": []}
         self._lanes: dict[str, np.ndarray] = {}
 
     def _alloc(self, capacity: int) -> None:
@@ -148,15 +171,14 @@ class LearnedDriverController:
             "min_gap_m": np.zeros(capacity),
             "decel_mps2": np.zeros(capacity),
             "emergency_decel_mps2": np.zeros(capacity),
+            "accel_mps2": np.zeros(capacity),
+            "yielding": np.zeros(capacity, bool),
             "max_speed_mps": np.zeros(capacity),
             "last_leader": np.full(capacity, "", dtype=object),
             "learned_mode": np.zeros(capacity, bool),
             "glance_left": np.zeros(capacity, np.int64),
             "last_lane": np.full(capacity, -1, np.int64),
-            "last_pos_m": np.zeros(capacity),
-            "last_speed_mps": np.zeros(capacity),
         }
-        self._route_end = getattr(self, "_route_end", {})
         for name, arr in grown.items():
             if n_old:
                 arr[:n_old] = getattr(self, name)
@@ -185,12 +207,13 @@ class LearnedDriverController:
         self.min_gap_m[s] = v.getMinGap(vehicle)
         self.decel_mps2[s] = v.getDecel(vehicle)
         self.emergency_decel_mps2[s] = v.getEmergencyDecel(vehicle)
+        self.accel_mps2[s] = v.getAccel(vehicle)
         self.max_speed_mps[s] = v.getMaxSpeed(vehicle)
         self.learned_mode[s] = False
+        self.yielding[s] = False
         self.glance_left[s] = 0
         self.last_lane[s] = -1
         self.last_leader[s] = ""
-        self._route_end[vehicle] = v.getRoute(vehicle)[-1]
         bisect.insort(self._ids, vehicle)
         self._order = None
 
@@ -199,11 +222,11 @@ class LearnedDriverController:
         s = self._slot.pop(vehicle, None)
         if s is None:
             return
-        del self._route_end[vehicle]
         self._free.append(s)
         del self._ids[bisect.bisect_left(self._ids, vehicle)]
         self._order = None
         self.caps.forget(vehicle)
+        self.signals.forget(vehicle)
 
     def prefill(self, vehicle: str, observations: np.ndarray) -> None:
         """Seed a driver's window with known past observations (oldest first), e.g. the
@@ -214,28 +237,18 @@ class LearnedDriverController:
         self.window[s, -len(obs):] = obs
         self.filled[s] = len(obs)
 
-    def sync(self, arrived, learned_departed) -> None:
-        """Forget the vehicles that arrived in the last step and register the learned ones
-        that departed in it."""
+    def sync(self, arrived, learned_departed, colliding=()) -> None:
+        """Forget the vehicles that left in the last step (SUMO's arrived list: normal
+        arrivals wherever the route ends, and vehicles SUMO removed) and register the
+        learned ones that departed in it; a tracked vehicle among ``colliding`` (SUMO's
+        colliding vehicles of the step) that left was removed after its collision."""
+        colliding = set(colliding)
         for vid in arrived:
-            if vid in self._slot and not self._at_route_end(vid):
+            if vid in self._slot and vid in colliding:
                 self.faults["removed_vehicles"] += 1
             self.forget(vid)
         for vid in learned_departed:
             self.register(vid)
-
-    def _at_route_end(self, vehicle: str) -> bool:
-        """Whether a vehicle that arrived was last seen about to leave its route's last
-        edge (a normal arrival) rather than somewhere along it (removed by SUMO, e.g. after
-        a collision, or by a user)."""
-        s = self._slot[vehicle]
-        code = self.last_lane[s]
-        if code < 0:
-            return True  # arrived before it was ever read: nothing to tell
-        lanes = self._lanes
-        reach = self.last_pos_m[s] + 2 * self.last_speed_mps[s] * self.dt_s + 0.5
-        return lanes["edge"][code] == self._route_end[vehicle] and \
-            reach >= lanes["length_m"][code]
 
     def _order_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         if self._order is None:
@@ -254,12 +267,12 @@ class LearnedDriverController:
         cols["lane"].append(lane)
         cols["edge"].append(edge)
         cols["start_m"].append(math.nan if start is None else start)
-        cols["max_mps"].append(lanes.getMaxSpeed(lane))
         cols["length_m"].append(lanes.getLength(lane))
         cols["dead_end"].append(lane in self.corridor.dead_end_lanes)
+        cols["internal"].append(lane.startswith(":"))
         self._lanes = {**{k: np.asarray(cols[k], dtype=object) for k in ("lane", "edge")},
-                       **{k: np.asarray(cols[k]) for k in ("start_m", "max_mps", "length_m",
-                                                         "dead_end")}}
+                       **{k: np.asarray(cols[k]) for k in ("start_m", "length_m",
+                                                         "dead_end", "internal")}}
         self._lane_code[lane] = code
         return code
 
@@ -270,6 +283,7 @@ class LearnedDriverController:
         this step's columns: the trace columns (:mod:`atd3_sumo.sumo.outputs`) plus
         ``in_envelope`` (int8: 1 inside, 0 outside, -1 not a decision) and ``hard_braking``
         (a learned decision braking harder than the vehicle type's ``decel``)."""
+        self._time_s = time_s
         obs = self._observe()
         ready, reason = self._readiness(obs)
         decision = self._decide(obs, ready, reason)
@@ -282,28 +296,29 @@ class LearnedDriverController:
         v = sumo.vehicle
         ids, slots = self._order_arrays()
         n = len(ids)
-        speed, pos = np.empty(n), np.empty(n)
+        speed, pos, allowed = np.empty(n), np.empty(n), np.empty(n)
         dist, leader_speed = np.full(n, np.nan), np.full(n, np.nan)
         code = np.zeros(n, np.int64)
         leader = np.full(n, "", dtype=object)
         keep = np.ones(n, bool)
-        get_speed, get_lane, get_pos, get_leader = (v.getSpeed, v.getLaneID,
-                                                    v.getLanePosition, v.getLeader)
+        get_speed, get_lane, get_pos, get_leader, get_allowed = (
+            v.getSpeed, v.getLaneID, v.getLanePosition, v.getLeader, v.getAllowedSpeed)
         look, lanes = self.config.lookahead_m, self._lane_code
         for i, vid in enumerate(ids):
             try:
                 speed[i] = get_speed(vid)
                 lane = get_lane(vid)
+                if not lane:  # teleporting: off the road, and not in the FCD output either
+                    keep[i] = False
+                    self.faults["off_road_vehicle_steps"] += 1
+                    continue
                 pos[i] = get_pos(vid)
-                lead = get_leader(vid, look) if lane else None
+                allowed[i] = get_allowed(vid)
+                lead = get_leader(vid, look)
             except sumo.TraCIException:  # removed by SUMO or a user since the last step
                 keep[i] = False
                 self.faults["vanished_vehicles"] += 1
                 self.forget(vid)
-                continue
-            if not lane:  # teleporting: off the road, and not in the FCD output either
-                keep[i] = False
-                self.faults["off_road_vehicle_steps"] += 1
                 continue
             c = lanes.get(lane)
             code[i] = self._lane(lane) if c is None else c
@@ -315,41 +330,157 @@ class LearnedDriverController:
                     continue
                 leader[i], dist[i] = lead[0], lead[1]
         if not keep.all():
-            ids, slots, speed, pos, dist, leader_speed, code, leader = (
-                a[keep] for a in (ids, slots, speed, pos, dist, leader_speed, code, leader))
+            ids, slots, speed, pos, allowed, dist, leader_speed, code, leader = (
+                a[keep] for a in (ids, slots, speed, pos, allowed, dist, leader_speed, code,
+                                  leader))
         gap = dist + self.min_gap_m[slots]
         has_leader = gap <= look  # getLeader may look further than asked; NaN: none
         gap[~has_leader] = np.nan
         leader_speed[~has_leader] = np.nan
         leader[~has_leader] = ""
-        self._count_breaks(slots, code, leader)
-        self.last_lane[slots], self.last_pos_m[slots], self.last_speed_mps[slots] = \
-            code, pos, speed
-        self.last_leader[slots] = leader
         if len(ids):
-            used = np.unique(code)  # legal speeds now (a variableSpeedSign changes them)
-            self._lanes["max_mps"][used] = [sumo.lane.getMaxSpeed(lane)
-                                            for lane in self._lanes["lane"][used]]
             lane_info = {k: a[code] for k, a in self._lanes.items()}
         else:
-            lane_info = {"lane": leader, "edge": leader, "start_m": pos, "max_mps": pos,
-                         "length_m": pos, "dead_end": keep[:0]}
+            lane_info = {"lane": leader, "edge": leader, "start_m": pos, "length_m": pos,
+                         "dead_end": keep[:0], "internal": keep[:0]}
+        to_lane_end = lane_info["length_m"] - pos
+        link_leader = self._link_leaders(ids, code, lane_info["internal"], to_lane_end, leader)
+        if self._has_signals:
+            self._stop_lines(ids, slots, speed, leader, gap, leader_speed, link_leader)
+        has_leader = np.isfinite(gap)
+        junction = self._right_of_way(ids, slots, speed, lane_info["lane"], to_lane_end,
+                                      lane_info["internal"], link_leader)
+        self._count_breaks(slots, code, leader)
+        self.last_lane[slots] = code
+        self.last_leader[slots] = leader
         chainage = lane_info["start_m"] + pos
         glancing = self._glance(slots, chainage, speed)
-        # windows: new observation in, oldest out; cleared without a leader; stale while glancing
-        upd = slots[has_leader & ~glancing]
+        # windows: new observation in, oldest out; cleared without a leader; stale while
+        # glancing or while the leader is a merging foe (its distance is no bumper gap)
+        seen = has_leader & ~glancing & ~link_leader
+        upd = slots[seen]
         self.window[upd, :-1] = self.window[upd, 1:]
-        self.window[upd, -1] = make_observation(speed[has_leader & ~glancing],
-                                                leader_speed[has_leader & ~glancing],
-                                                gap[has_leader & ~glancing])
+        self.window[upd, -1] = make_observation(speed[seen], leader_speed[seen], gap[seen])
         self.filled[upd] = np.minimum(self.filled[upd] + 1, self.T)
         self.filled[slots[~has_leader]] = 0
         return {"ids": ids, "slots": slots, "speed_mps": speed, "position_m": pos,
                 "gap_m": gap, "dv_mps": leader_speed - speed, "leader_speed_mps": leader_speed,
                 "leader": leader, "has_leader": has_leader, "chainage_m": chainage,
                 "glancing": glancing, "edge": lane_info["edge"], "lane": lane_info["lane"],
-                "lane_limit_mps": lane_info["max_mps"], "dead_end": lane_info["dead_end"],
+                "lane_limit_mps": allowed, "dead_end": lane_info["dead_end"],
+                "junction": junction,
                 "zone_limit_mps": zone_speed_limit_mps(self.scenario.zones, chainage)}
+
+    # -- signals, right of way, merges (atd3_sumo.sumo.right_of_way) -------------------
+
+    def _path(self, lane: str) -> tuple:
+        """An internal lane and the internal lanes that continue it inside its junction."""
+        path = self._lane_path.get(lane)
+        if path is None:
+            path, nxt = [lane], lane
+            while True:
+                links = self.sumo.lane.getLinks(nxt)
+                nxt = links[0][4] if len(links) == 1 else ""  # (lane, .., via, ..)
+                if not nxt or nxt in path:
+                    break
+                path.append(nxt)
+            path = self._lane_path[lane] = tuple(path)
+        return path
+
+    def _foes_inside(self, lane: str) -> bool:
+        """Whether a vehicle is on a foe lane (crossing or merging) of an internal lane or of
+        the internal lanes that continue it."""
+        foes = self._lane_foes.get(lane)
+        if foes is None:
+            found = {f for x in self._path(lane) for f in self.sumo.lane.getInternalFoes(x)}
+            foes = self._lane_foes[lane] = tuple(sorted(found))
+        count = self.sumo.lane.getLastStepVehicleNumber
+        return any(count(f) > 0 for f in foes)
+
+    def _link_leaders(self, ids, code, internal, to_lane_end_m, leader) -> np.ndarray:
+        """Drivers whose leader is a link leader: on a junction lane that is not on their
+        own path (a merging or crossing foe; getLeader gives its distance along the paths
+        after the merge point, 0 or -1 side by side, not a bumper gap)."""
+        out = np.zeros(len(ids), bool)
+        lanes = self._lanes
+        v = self.sumo.vehicle
+        # only a driver within the look-ahead of its lane's end can have one
+        near = (leader != "") & (internal | (to_lane_end_m <= self.config.lookahead_m))
+        for i in np.flatnonzero(near):
+            lead_lane = v.getLaneID(leader[i])
+            if not lead_lane.startswith(":") or lead_lane == lanes["lane"][code[i]]:
+                continue
+            mine = lanes["lane"][code[i]]
+            path = set(self._path(mine)) if internal[i] else set()
+            for link in v.getNextLinks(ids[i]):
+                if link[4]:
+                    path.update(self._path(link[4]))
+            out[i] = lead_lane not in path
+        return out
+
+    def _stop_lines(self, ids, slots, speed, leader, gap, leader_speed, link_leader) -> None:
+        """A red (or stoppable yellow) signal's stop line becomes a standing leader where it
+        is nearer than the real one (in place); counts passages on red."""
+        v, tls = self.sumo.vehicle, self.sumo.trafficlight
+        states: dict[str, str] = {}
+
+        def state_of(tl: str, index: int) -> str:
+            if tl not in states:
+                states[tl] = tls.getRedYellowGreenState(tl)
+            return states[tl][index]
+
+        n = len(ids)
+        tl_id = np.full(n, "", dtype=object)
+        tl_state = np.full(n, "", dtype="<U1")
+        tl_dist = np.full(n, np.inf)
+        accel = self.accel_mps2[slots]
+        for i, vid in enumerate(ids.tolist()):
+            nxt = v.getNextTLS(vid)
+            first = nxt[0] if nxt else None
+            reach = (speed[i] + accel[i] * self.dt_s) * self.dt_s + 0.5
+            if self.signals.update(vid, first, reach, state_of):
+                who = "learned" if self.learned_mode[slots[i]] else "sumo"
+                self.red_entries.append((vid, *self.signals.on_red[-1][1:], self._time_s,
+                                         who))
+            if first is not None:
+                tl_id[i], tl_dist[i], tl_state[i] = first[0], first[2], first[3]
+        stop = stops_at_signal(tl_state, tl_dist, speed, self.decel_mps2[slots],
+                               self.emergency_decel_mps2[slots])
+        stop &= tl_dist <= self.config.lookahead_m
+        stop &= ~(tl_dist >= gap)  # a real leader nearer than the line stays the leader
+        leader[stop] = [STOP_LINE_PREFIX + x for x in tl_id[stop]]
+        gap[stop] = tl_dist[stop]
+        leader_speed[stop] = 0.0
+        link_leader[stop] = False
+
+    def _right_of_way(self, ids, slots, speed, lane, to_lane_end_m, internal,
+                      link_leader) -> np.ndarray:
+        """Each driver's junction hand-over reason: 'right_of_way' from the approach to a
+        link without priority until the junction is crossed, 'junction_foe' while a foe is
+        inside the junction it enters or is in, or its leader is a link leader; ''."""
+        cfg, v = self.config, self.sumo.vehicle
+        reason = np.full(len(ids), "", dtype=object)
+        reach = yield_reach_m(speed, self.decel_mps2[slots], cfg.yield_lead_s,
+                              cfg.yield_margin_m)
+        near = ~internal & (to_lane_end_m <= reach)
+        self.yielding[slots[~internal & ~near]] = False
+        for i in np.flatnonzero(near | internal):
+            s = slots[i]
+            if internal[i]:
+                via = lane[i]
+            else:
+                links = v.getNextLinks(ids[i])
+                if not links:
+                    continue
+                first = links[0]  # (lane, priority, open, foe, via, state, direction, length)
+                self.yielding[s] = not first[1] and first[5] not in "rRuyY"
+                via = first[4]
+            if self.yielding[s]:
+                reason[i] = "right_of_way"
+            elif via and self._foes_inside(via):
+                reason[i] = "junction_foe"
+        reason[link_leader & (reason == "")] = "junction_foe"
+        return reason
 
     def _count_breaks(self, slots, code, leader) -> None:
         """Count the windows kept across a change of leader or of lane since last step."""
@@ -381,8 +512,9 @@ class LearnedDriverController:
     def _readiness(self, obs: dict) -> tuple[np.ndarray, np.ndarray]:
         """Which drivers the actor may decide, and the hand-over reason of the others."""
         warm = self.filled[obs["slots"]] >= self.T
-        reason = np.select([~obs["has_leader"], obs["dead_end"], ~warm],
-                           ["no_leader", "lane_end", "warmup"], "").astype(object)
+        junction = obs["junction"]
+        reason = np.select([~obs["has_leader"], obs["dead_end"], junction != "", ~warm],
+                           ["no_leader", "lane_end", junction, "warmup"], "").astype(object)
         return reason == "", reason
 
     def _decide(self, obs: dict, ready: np.ndarray, reason: np.ndarray) -> dict:
@@ -414,7 +546,7 @@ class LearnedDriverController:
                                                 self.max_speed_mps[slots]),
                                      obs["zone_limit_mps"][k], self.dt_s,
                                      self.config.failsafe,
-                                     self.emergency_decel_mps2[slots])
+                                     self.emergency_decel_mps2[slots], self.accel_mps2[slots])
             commanded[k], applied[k], reason[k] = accel, a, why
             if out.attention is not None:
                 beta[k] = out.attention[valid]
@@ -452,9 +584,6 @@ class LearnedDriverController:
         """This step's columns (see :meth:`step`)."""
         n = len(obs["ids"])
         ready, applied = decision["ready"], decision["applied"]
-        in_zone = np.zeros(n, bool)
-        for z in self.scenario.zones:
-            in_zone |= (obs["chainage_m"] >= z.start_m) & (obs["chainage_m"] < z.end_m)
         in_ad = (self.glances.segment_index(obs["chainage_m"]) >= 0 if self.glances.segments
                  else np.zeros(n, bool))
         with np.errstate(invalid="ignore"):
@@ -464,7 +593,8 @@ class LearnedDriverController:
             "edge": obs["edge"], "lane": obs["lane"],
             "position_m": obs["position_m"], "chainage_m": obs["chainage_m"],
             "speed_mps": obs["speed_mps"], "gap_m": obs["gap_m"], "dv_mps": obs["dv_mps"],
-            "leader": obs["leader"], "in_zone": in_zone, "in_ad": in_ad,
+            "leader": obs["leader"], "in_zone": in_zone(self.scenario.zones, obs["chainage_m"]),
+            "in_ad": in_ad,
             "glancing": obs["glancing"], "control": np.where(ready, "learned", "sumo"),
             "accel_cmd_mps2": decision["commanded"], "accel_applied_mps2": applied,
             "beta": decision["beta"],

@@ -2,8 +2,12 @@
 
 All interventions happen here, vectorised over the batch, and each one names its reason
 (written to the trace and counted in the summary). The learned acceleration passes
-unchanged unless one of the upper bounds below is tighter:
+unchanged unless the vehicle cannot do it or one of the upper bounds below is tighter:
 
+- ``vehicle_limit``: the vehicle's own vType bounds the command to [-emergencyDecel,
+  accel] (a truck marked learned accelerates like a truck; braking beyond ``decel`` is
+  allowed and counted as hard braking, as SUMO's own drivers may brake up to
+  emergencyDecel);
 - ``speed_limit``: keep v(t+dt) <= the lane's legal limit (SUMO ignores limits for a
   vehicle whose speed mode lets the controller's acceleration through exactly);
 - ``zone_limit``: keep v(t+dt) <= the deceleration-zone limit (its braking envelope
@@ -24,8 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-REASONS = ("speed_limit", "zone_limit", "safe_speed")
-"""Intervention reasons, in the order in which a tie is attributed."""
+REASONS = ("zone_limit", "speed_limit", "safe_speed")
+"""Intervention reasons of the upper bounds, in the order in which a tie is attributed (a
+zone cap that SUMO applied to the vehicle shows in its allowed speed too)."""
+VEHICLE_LIMIT = "vehicle_limit"
+"""Intervention reason: the command was beyond what the vehicle's vType can do."""
 
 
 @dataclass(frozen=True)
@@ -59,28 +66,37 @@ def safe_speed_mps(gap_m, leader_speed_mps, dt_s: float, cfg: FailSafeConfig,
 
 def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_mps,
                     zone_limit_mps, dt_s: float, cfg: FailSafeConfig,
-                    emergency_decel_mps2=None):
+                    emergency_decel_mps2=None, max_accel_mps2=None):
     """Bound commanded accelerations (B,); returns (applied (B,), reason (B,) str, '' = none).
-    ``lane_limit_mps``: the legal limit (or the vehicle's maxSpeed, if lower);
-    ``emergency_decel_mps2``: each vehicle's own strongest braking (its vType's
-    emergencyDecel), which caps the fail-safe's; None = ``cfg.emergency_decel_mps2``."""
+    ``lane_limit_mps``: the vehicle's allowed speed (the legal limit times its speed factor,
+    or its maxSpeed, if lower); ``emergency_decel_mps2``: each vehicle's own strongest
+    braking (its vType's emergencyDecel), which bounds the command and caps the
+    fail-safe's; None = ``cfg.emergency_decel_mps2``; ``max_accel_mps2``: each vehicle's
+    vType accel (None: unbounded)."""
     b = cfg.emergency_decel_mps2 if emergency_decel_mps2 is None else \
         np.minimum(emergency_decel_mps2, cfg.emergency_decel_mps2)
+    cmd = np.asarray(accel_mps2, dtype=np.float64)
+    top = np.inf if max_accel_mps2 is None else np.asarray(max_accel_mps2, dtype=np.float64)
+    low = -np.inf if emergency_decel_mps2 is None else \
+        -np.asarray(emergency_decel_mps2, dtype=np.float64)
+    possible = np.clip(cmd, low, top)
     v = np.asarray(speed_mps, dtype=np.float64)
     lane = np.asarray(lane_limit_mps, dtype=np.float64)
     if not cfg.obey_speed_limit:
         lane = np.full_like(v, np.inf)
-    bounds = np.stack([
-        np.maximum((lane - v) / dt_s, -cfg.limit_decel_mps2),
-        np.maximum((np.asarray(zone_limit_mps, dtype=np.float64) - v) / dt_s,
-                   -cfg.limit_decel_mps2),
-        np.maximum((safe_speed_mps(gap_m, leader_speed_mps, dt_s, cfg, b) - v) / dt_s, -b),
-    ])
-    cmd = np.asarray(accel_mps2, dtype=np.float64)
+    bound_of = {
+        "zone_limit": np.maximum((np.asarray(zone_limit_mps, dtype=np.float64) - v) / dt_s,
+                                 -cfg.limit_decel_mps2),
+        "speed_limit": np.maximum((lane - v) / dt_s, -cfg.limit_decel_mps2),
+        "safe_speed": np.maximum((safe_speed_mps(gap_m, leader_speed_mps, dt_s, cfg, b) - v)
+                                 / dt_s, -b),
+    }
+    bounds = np.stack([bound_of[r] for r in REASONS])
     tightest = bounds.argmin(axis=0)
     bound = bounds.min(axis=0)
-    hit = bound < cmd
-    applied = np.where(hit, bound, cmd)
+    hit = bound < possible
+    applied = np.where(hit, bound, possible)
     applied = np.maximum(applied, -v / dt_s)  # no reversing
-    reason = np.where(hit, np.asarray(REASONS)[tightest], "")
+    reason = np.where(hit, np.asarray(REASONS)[tightest],
+                      np.where(possible != cmd, VEHICLE_LIMIT, ""))
     return applied, reason

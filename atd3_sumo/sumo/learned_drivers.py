@@ -38,8 +38,9 @@ from atd3_sumo.sumo.outputs import RunTally, TraceWriter, collision_record
 from atd3_sumo.sumo.overlay import apply_overlay, bare_scenario
 from atd3_sumo.sumo.scenario import Scenario
 from atd3_sumo.sumo.selection import LearnedSelection
-from atd3_sumo.sumo.sumo_drivers import MaxSpeedCaps, SumoDriverEffects
+from atd3_sumo.sumo.sumo_drivers import SumoDriverEffects
 from atd3_sumo.sumo.sumocfg import POLICY_STEP_HINT, SumoConfigError, scan_routes
+from atd3_sumo.sumo.zones import ZoneSpeedCaps
 
 LEARNED_VEHICLE_COLUMNS = ("vehicle", "vtype", "selected_by", "depart_s")
 """Columns of :meth:`LearnedDrivers.learned_vehicles`."""
@@ -94,7 +95,7 @@ class LearnedDrivers:
                 if device_param else frozenset()
         self.marked_ids = frozenset(marked_ids)
         self.corridor = Corridor.of(scenario)
-        self.caps = MaxSpeedCaps(scenario.zones, sumo)
+        self.caps = ZoneSpeedCaps(scenario.zones, sumo)
         self.controller = LearnedDriverController(policy, scenario, self.corridor, self.caps,
                                                   seed=seed * 2 + 1, dt_s=self.dt_s,
                                                   config=config, sumo=sumo)
@@ -138,13 +139,15 @@ class LearnedDrivers:
             else:
                 others.append(vid)
         self.teleports += sumo.simulation.getStartingTeleportNumber()
-        self.controller.sync(arrived, learned)
+        collisions = sumo.simulation.getCollisions()
+        self.controller.sync(arrived, learned,
+                             {x for c in collisions for x in (c.collider, c.victim)})
         self.effects.sync(arrived, others)
         self.effects.step()
         cols = self.controller.step(t)
         self.tally.add(cols)
         self.writer.append(cols)
-        self.collisions += [collision_record(c, t) for c in sumo.simulation.getCollisions()]
+        self.collisions += [collision_record(c, t) for c in collisions]
         if self.colour is not None and len(cols["vehicle"]):
             for vid, rgba in zip(cols["vehicle"].tolist(),
                                  self.colour(cols["attention_entropy"]), strict=True):
@@ -194,6 +197,10 @@ class LearnedDrivers:
                         "sumo": self.effects.glances.glances_started},
             "collisions": len(pairs),
             "collisions_involving_learned": len(learned_pairs),
+            "signals": {"stop_lines_passed": controller.signals.passed,
+                        "red_entries": len(controller.red_entries),
+                        "red_entries_under_learned_control": sum(
+                            r[-1] == "learned" for r in controller.red_entries)},
             "emergency_braking": {
                 "learned_braking_beyond_decel_vehicle_steps": tally.hard_braking_steps,
                 "learned_braking_beyond_decel_events": tally.hard_braking_events},

@@ -30,9 +30,10 @@ import pandas as pd
 TRACE_COLUMNS = ("vehicle", "time_s", "edge", "lane", "position_m", "chainage_m", "speed_mps",
                  "gap_m", "dv_mps", "leader", "accel_cmd_mps2", "accel_applied_mps2")
 TRACE_FLAGS = ("attention_entropy", "in_zone", "in_ad", "glancing", "control", "reason")
-HANDOVER_REASONS = ("warmup", "no_leader", "lane_end", "out_of_envelope", "invalid_action")
+HANDOVER_REASONS = ("warmup", "no_leader", "lane_end", "right_of_way", "junction_foe",
+                    "out_of_envelope", "invalid_action")
 """Reasons for which SUMO drives a learned vehicle for a step."""
-INTERVENTION_REASONS = ("speed_limit", "zone_limit", "safe_speed")
+INTERVENTION_REASONS = ("vehicle_limit", "speed_limit", "zone_limit", "safe_speed")
 """Reasons for which a fail-safe bounded a learned acceleration (atd3_sumo.sumo.failsafe)."""
 SSAM_TTC_S = 1.5
 """FHWA SSAM (Gettman et al. 2008) conflict threshold: TTC <= 1.5 s."""

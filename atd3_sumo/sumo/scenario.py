@@ -16,8 +16,6 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-import numpy as np
-
 # NETWORKS_DIR, the shipped scenarios, is found there and imported from here by much code
 from atd3_sumo.shipped import NETWORKS_DIR
 
@@ -366,22 +364,3 @@ def _placed(group: PlacedVehicles, k: int, scenario: Scenario, lengths) -> list[
                    f'depart="0" departEdge="{edge_index}" departLane="{lane}" '
                    f'departPos="{pos:.3f}" departSpeed="{group.depart_speed}"/>')
     return out
-
-
-def zone_speed_limit_mps(zones, x_m):
-    """The strictest deceleration-zone limit at chainage ``x_m`` (inf where none applies);
-    a float for a scalar, an array for an array of chainages.
-
-    Inside a zone: its speed. Upstream: the braking envelope sqrt(v_z² + 2 b d) (d the
-    distance to the zone), so a vehicle that keeps under it decelerates at b at most and
-    enters at the zone speed instead of braking at the zone's edge. Off the main line
-    (NaN chainage) no zone applies.
-    """
-    x = np.asarray(x_m, dtype=np.float64)
-    limit = np.full(x.shape, math.inf)
-    for z in zones:
-        upstream = x < z.end_m  # False for NaN
-        d = np.maximum(z.start_m - x[upstream], 0.0)
-        limit[upstream] = np.minimum(limit[upstream],
-                                     np.sqrt(z.speed_mps**2 + 2.0 * z.approach_decel_mps2 * d))
-    return float(limit) if limit.ndim == 0 else limit

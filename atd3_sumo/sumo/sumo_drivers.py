@@ -3,9 +3,9 @@
 That is every vehicle that is not a learned driver, and a learned vehicle whenever the
 controller has handed it to SUMO (warm-up, no leader, acceleration lane):
 
-- deceleration zones: the vehicle's maximum speed is capped at the zone limit (with its
-  braking envelope upstream, :func:`~atd3_sumo.sumo.scenario.zone_speed_limit_mps`) and
-  restored once it has passed; SUMO's model then brakes within its own ``decel``;
+- deceleration zones: the vehicle's desired speed is capped at the zone limit (with its
+  braking envelope upstream, :class:`~atd3_sumo.sumo.zones.ZoneSpeedCaps`) and restored
+  once it has passed; SUMO's model then brakes within its own ``decel``;
 - ad segments (SUMO-driven vehicles only, and only those that carry SUMO's driverstate
   device, as the shipped scenarios' 'sumo' vType does): glances lower the driverstate
   awareness (:mod:`atd3_sumo.sumo.distraction`).
@@ -17,60 +17,16 @@ import math
 
 from atd3_sumo.sumo.distraction import GLANCE_AWARENESS, GlanceProcess
 from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.scenario import Scenario, zone_speed_limit_mps
+from atd3_sumo.sumo.scenario import Scenario
+from atd3_sumo.sumo.zones import ZoneSpeedCaps
 
 AWARENESS_PARAM = "device.driverstate.awareness"
-
-
-class MaxSpeedCaps:
-    """Zone caps on vehicles' maximum speed, set only when they change."""
-
-    def __init__(self, zones, sumo=None):
-        if sumo is None:
-            import libsumo as sumo
-        self.sumo = sumo
-        self.zones = tuple(zones)
-        self._original: dict[str, float] = {}
-        self._current: dict[str, float] = {}
-
-    @property
-    def capped(self):
-        """Vehicles whose maximum speed is capped now (an update may release them)."""
-        return self._original.keys()
-
-    def update(self, vehicle: str, x_m: float) -> None:
-        """Cap (or release) one vehicle at chainage ``x_m``."""
-        self.apply(vehicle, zone_speed_limit_mps(self.zones, x_m))
-
-    def apply(self, vehicle: str, limit: float) -> None:
-        """Cap (or release) one vehicle under the zone limit ``limit`` (m/s) at its place: a
-        no-op where no zone limit applies (inf) and the vehicle is not capped."""
-        libsumo = self.sumo
-        original = self._original.get(vehicle)
-        if original is None:
-            if math.isinf(limit):
-                return
-            original = libsumo.vehicle.getMaxSpeed(vehicle)
-            if limit >= original:  # the envelope does not bind yet
-                return
-            self._original[vehicle] = original
-        target = min(limit, original)
-        if self._current.get(vehicle) != target:
-            libsumo.vehicle.setMaxSpeed(vehicle, target)
-            self._current[vehicle] = target
-        if target == original:  # released: forget until the next zone
-            self.forget(vehicle)
-
-    def forget(self, vehicle: str) -> None:
-        """Drop a vehicle that left the simulation."""
-        self._original.pop(vehicle, None)
-        self._current.pop(vehicle, None)
 
 
 class SumoDriverEffects:
     """Applies zones and ad-segment glances to SUMO-driven vehicles each step."""
 
-    def __init__(self, scenario: Scenario, corridor: Corridor, caps: MaxSpeedCaps,
+    def __init__(self, scenario: Scenario, corridor: Corridor, caps: ZoneSpeedCaps,
                  dt_s: float, seed: int, sumo=None):
         self.sumo = caps.sumo if sumo is None else sumo
         self.corridor = corridor
