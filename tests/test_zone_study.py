@@ -146,15 +146,19 @@ def test_study_numbers_by_hand(one_worker):
     assert list(runs["placement"]) == [NO_ZONE, "0.3 s", NO_ZONE, "0.3 s"]
     for r in runs.itertuples():
         run_dir = one_worker.out_dir / "runs" / r.key
-        fcd = pd.read_parquet(run_dir / "fcd.parquet")
-        inside = fcd["timestep_time"] >= 5.0 - 1e-9
-        km = fcd.loc[inside, "vehicle_speed"].sum() * 0.1 / 1000
+        # veh-km from the positions SUMO reports: each vehicle's steps into the window
+        fcd = pd.read_parquet(run_dir / "fcd.parquet").sort_values(
+            ["vehicle_id", "timestep_time"])
+        same = fcd["vehicle_id"].eq(fcd["vehicle_id"].shift())
+        step_m = np.hypot(fcd["vehicle_x"].diff(), fcd["vehicle_y"].diff())
+        km = step_m[same & (fcd["timestep_time"] >= 5.0 - 1e-9)].sum() / 1000
         conflicts = pd.read_csv(run_dir / "ssm_conflicts.csv")
         late = conflicts[conflicts["begin_s"] >= 5.0]
         n = int(((late["min_ttc_s"] < 3) | (late["max_drac_mps2"] > 3)
                  | (late["pet_s"] < 2)).sum())
-        assert r.veh_km == pytest.approx(km) and r.any_conflicts == n
-        assert r.any_conflicts_per_1e6_veh_km == pytest.approx(n / km * 1e6)
+        # within 1 %: a lane change is a sideways jump, an insertion a row not yet driven
+        assert r.veh_km == pytest.approx(km, rel=0.01) and r.any_conflicts == n
+        assert r.any_conflicts_per_1e6_veh_km == pytest.approx(n / km * 1e6, rel=0.01)
         assert r.any_conflicts_per_h == pytest.approx(n / (25 / 3600))
         assert 0 <= r.envelope_inside_share <= 1
     summary = one_worker.summary
@@ -165,7 +169,15 @@ def test_study_numbers_by_hand(one_worker):
         assert (one_worker.out_dir / name).is_file()
     md = (one_worker.out_dir / "summary.md").read_text()
     assert "4 of 4 runs finished" in md and "first 5 s are dropped as warm-up" in md
-    assert md.rstrip().splitlines()[-1].startswith("**")  # the closing line
+    # with 2 seeds, the 95 % bootstrap interval of a paired difference spans the two seeds'
+    # differences exactly: 0.3 s has fewer conflicts than no zone iff both are negative
+    rate = runs.set_index(["placement", "seed"])["any_conflicts_per_1e6_veh_km"]
+    diff = rate["0.3 s"] - rate[NO_ZONE]
+    closing = md.rstrip().splitlines()[-1]
+    assert ("the zone ending 0.3 s before the hotspot" in closing) == (diff.max() < 0)
+    word = ("confirmed" if diff.max() < 0 else "refuted" if diff.min() > 0
+            else "neither confirmed nor refuted")
+    assert f"The paper's advice (a zone ending 0.3 s before the hotspot) is **{word}" in md
 
 
 @pytest.mark.sumo
@@ -220,20 +232,27 @@ def test_interrupted_study_keeps_finished_runs_and_resumes(tmp_path):
             "--warmup", "5", "--workers", "1", "--no-progress", "--out", str(out)]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     code = "import sys, atd3_sumo.cli as c; sys.exit(c.main(sys.argv[1:]))"
-    p = subprocess.Popen([sys.executable, "-c", code, *args], env=env, cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 600  # generous: a loaded machine runs the first run slowly
-    while not list((out / "runs").glob("*.json")) and time.time() < deadline:
-        assert p.poll() is None, p.communicate()[1]
-        time.sleep(0.2)
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=60)
+    err_path = tmp_path / "interrupted.err"  # a file, not a pipe nobody reads while waiting
+    with err_path.open("w") as err_file:
+        p = subprocess.Popen([sys.executable, "-c", code, *args], env=env, cwd=ROOT,
+                             stdout=subprocess.DEVNULL, stderr=err_file)
+        # the event: the first run's result in the cache (written whole, then renamed into
+        # place); the three runs to go take seconds each, a poll 50 ms. The limit only
+        # keeps a hung study from hanging the suite.
+        hung = time.monotonic() + 1800
+        while not list((out / "runs").glob("*.json")):
+            assert p.poll() is None, err_path.read_text()
+            assert time.monotonic() < hung, "no run finished in 30 min"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGTERM)
+        p.wait()
+    err = err_path.read_text()
     assert p.returncode == 130, err
     assert "run the same command again to resume" in err
     done = len(list((out / "runs").glob("*.json")))
     assert 1 <= done < 4 and not (out / "summary.md").exists()
     again = subprocess.run([sys.executable, "-c", code, *args], env=env, cwd=ROOT,
-                           capture_output=True, text=True, timeout=300)
+                           capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     assert f"{4 - done} runs executed, {done} from the cache" in again.stdout
     assert np.isfinite(pd.read_csv(out / "placement.csv")["veh_km"]).all()

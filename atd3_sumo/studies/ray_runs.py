@@ -17,10 +17,11 @@ from __future__ import annotations
 import json
 import logging
 import os
-import signal
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from atd3_sumo.interrupt import StopRequest
 
 RAY_HINT = "`pip install 'atd3-sumo[study]'` (or `pip install ray`)"
 
@@ -125,7 +126,6 @@ def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared:
         ray.init(num_cpus=cfg.workers or os.cpu_count(), include_dashboard=False,
                  logging_level=logging.ERROR, log_to_driver=False,
                  object_store_memory=200 * 1024**2)
-    previous = signal.signal(signal.SIGTERM, _interrupt)
     outcomes, pending = {}, {}
     queue = list(todo.items())
     # at most `workers` runs in flight (on a cluster too); without it, a local Ray's cores
@@ -135,37 +135,37 @@ def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared:
     try:
         task = ray.remote(num_cpus=1, max_retries=cfg.retries, retry_exceptions=True)(fn)
         refs = {k: ray.put(v) for k, v in shared.items()}
-        while queue or pending:
-            while queue and len(pending) < at_once:
-                key, kwargs = queue.pop(0)
-                pending[task.remote(**kwargs, **refs)] = key
-            # a timeout, so that Ctrl-C and SIGTERM are handled while long runs go on
-            done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-            if not done:
-                continue
-            key = pending.pop(done[0])
-            try:
-                result = ray.get(done[0])
-            except ray.exceptions.RayError as exc:  # the task raised, or its process died
-                outcomes[key] = Outcome(key, None, error=_error_text(exc))
-            else:
-                cache.put(key, result)
-                outcomes[key] = Outcome(key, result)
-            bar.update()
-    except KeyboardInterrupt:
+        # after ray.init, which sets its own SIGTERM handler; a signal is acted on between
+        # waits, never inside Ray's calls or while a finished run is being cached
+        with StopRequest("cancelling the runs in flight; finished runs stay cached") as stop:
+            while (queue or pending) and not stop:
+                while queue and len(pending) < at_once:
+                    key, kwargs = queue.pop(0)
+                    pending[task.remote(**kwargs, **refs)] = key
+                # a timeout, so that a stop request is seen while long runs go on
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+                if not done:
+                    continue
+                key = pending.pop(done[0])
+                try:
+                    result = ray.get(done[0])
+                except ray.exceptions.RayError as exc:  # the task raised, or its process died
+                    outcomes[key] = Outcome(key, None, error=_error_text(exc))
+                else:
+                    cache.put(key, result)
+                    outcomes[key] = Outcome(key, result)
+                bar.update()
+            if stop:
+                raise KeyboardInterrupt(f"signal {stop.signum}")
+    except KeyboardInterrupt:  # a stop request, or a second Ctrl-C while one is handled
         for ref in pending:
             ray.cancel(ref, force=True)
         raise
     finally:
         bar.close()
-        signal.signal(signal.SIGTERM, previous)
         if started:
             ray.shutdown()
     return outcomes
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _error_text(exc) -> str:
