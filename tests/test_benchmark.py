@@ -81,7 +81,6 @@ def test_summary_gives_mean_and_std_over_seeds():
     assert t.rmspe_pct_std["ANN"] == pytest.approx(np.sqrt(2.0))
     assert np.isnan(t.rmspe_pct_std["IDM"])
     assert (t.seeds["ANN"], t.collision_rate_permille["ANN"]) == (2, 5.0)
-    assert t.follownet_model["ANN"] == "NN" and t.follownet_collision_rate_permille["ANN"] == 3.46
     assert t["rmspe_pct_I-80"]["ANN"] == 11.0 and t.collisions_max["ANN"] == 1
     assert np.isnan(t["x_idm_cma_I-80"]["ANN"])  # no IDM-CMA row to compare with
 

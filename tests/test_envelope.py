@@ -7,6 +7,7 @@ from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import ObsNormalizer
 from atd3_sumo.policy_file import Policy, load_policy
+from atd3_sumo.units import MPH_TO_MPS
 
 
 def _grid():
@@ -64,11 +65,24 @@ def test_dict_refuses_other_features():
         TrainingEnvelope.from_dict(d)
 
 
-def test_shipped_policy_carries_its_envelope():
+def test_shipped_policy_carries_the_envelope_of_its_training_drivers():
+    from atd3_sumo.data.prepare import load_split
     from atd3_sumo.shipped import POLICY_PATH
 
-    env = load_policy(POLICY_PATH).envelope
-    assert env is not None
-    # NGSIM is congested: nothing it knows is near highway speed
-    assert 10.0 < env.high[0] < 20.0 and env.maximum[0] < 25.0
+    policy = load_policy(POLICY_PATH)
+    env = policy.envelope
+    # NGSIM is congested: what it knows ends below both freeways' 65 mph limit
+    assert env.high[0] < 65 * MPH_TO_MPS
     assert env.contains(np.array([0.0, 0.0, 5.0]))  # standing still in a queue is known
+    try:
+        train = load_split("train")
+    except FileNotFoundError:
+        pytest.skip("no prepared cache (run `atd3-sumo data prepare`)")
+    if train.digest() != policy.metadata.get("train_digest"):
+        pytest.skip("the prepared training split is not the shipped policy's")
+    # every feature within [p0.1, p99.9] of the training rows: at most 0.6 % fall outside
+    obs = np.stack([train.speed_mps, train.leader_speed_mps - train.speed_mps, train.gap_m],
+                   axis=-1).reshape(-1, 3)
+    assert env.contains(obs).mean() >= 0.994
+    np.testing.assert_allclose(env.maximum, obs.max(axis=0), rtol=1e-6)
+    np.testing.assert_allclose(env.minimum, obs.min(axis=0), rtol=1e-6)

@@ -43,8 +43,11 @@ def test_train_writes_policy_history_metrics_and_card(trained):
     assert set(policy.metadata["test_metrics"]["per_site"]) == {"I-80", "US-101"}
     history = [json.loads(line) for line in (run / "history.jsonl").read_text().splitlines()]
     assert [h["update"] for h in history] == [2, 4]
-    # windows from every recorded row outnumber the 410-row episodes' own windows
-    assert history[0]["windows"] > 0
+    # windows from every recorded row outnumber those cut every 10 rows from inside the
+    # training episodes alone
+    rows = warmup_steps(policy.history_steps) + history[0]["rollout_steps"]
+    train = load_split("train", trained / "cache")
+    assert history[0]["windows"] > len(train) * ((train.n_steps - rows) // 10 + 1)
     card = (run / "model_card.md").read_text()
     assert "Closed-loop test metrics" in card and "Training envelope" in card
     assert policy.envelope is not None
@@ -116,8 +119,17 @@ def test_attention_outputs(trained, tmp_path):
     findings = json.loads((tmp_path / "findings.json").read_text())
     # the share of attention on the last 8 observations is the mean of β_3 + ... + β_10
     assert findings["share_last8"] == pytest.approx(betas[:, 2:].sum(axis=1).mean(), rel=1e-6)
-    assert findings["share_last8_uniform"] == pytest.approx(0.8)
-    assert (tmp_path / "attention_by_position.png").stat().st_size > 0
+    np.testing.assert_allclose(findings["mean_beta_oldest_first"], betas.mean(axis=0),
+                               rtol=1e-5)
+    # the entropy of 10 weights is at most ln 10, that of uniform attention
+    entropy = -(betas * np.log(betas)).sum(axis=1)
+    assert findings["entropy_mean"] == pytest.approx(entropy.mean(), rel=1e-5)
+    assert findings["entropy_mean"] <= np.log(10)
+    # the figure shows the bars: matplotlib's first colour, tab:blue (31, 119, 180)
+    import matplotlib.image
+
+    image = matplotlib.image.imread(tmp_path / "attention_by_position.png")[..., :3]
+    assert (np.abs(image - np.array([31, 119, 180]) / 255).max(axis=-1) < 0.02).mean() > 0.01
 
 
 def test_evaluate_prepares_the_cache_on_first_use_and_scores_short_events(tmp_path, capsys,

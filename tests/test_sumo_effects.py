@@ -5,8 +5,8 @@
   through their capped maximum speed);
 - ad segment: glancing learned drivers decide from stale observations, so their following
   degrades: behind a recorded NGSIM leader (the replay scenario, the same policy, episode
-  and seed), a follower passing an advertisement strays further from the recorded driver's
-  speed, comes closer to its leader and has to brake harder than one without it.
+  and seed), a follower passing an advertisement drives otherwise, comes closer to its
+  leader and has to brake harder than one without it.
 """
 
 from __future__ import annotations
@@ -71,9 +71,10 @@ def test_ad_segment_degrades_following(policy, tmp_path):
     # while glancing the window is stale, so consecutive commands of a glance are identical
     g = b[b["glancing"] & (b["control"] == "learned")]
     assert (g["accel_cmd_mps2"].diff().dropna().abs() < 1e-9).mean() > 0.5
-    # a driver acting on stale observations drives differently and closes in on the leader
-    # more (whether it then strays further from the recorded speed depends on the episode:
-    # with the closed-loop-trained actor it does not, on this one)
+    # a driver acting on stale observations drives differently, closes in on the leader
+    # more and then brakes harder (whether it also strays further from the recorded speed
+    # depends on the episode: with the closed-loop-trained actor it does not, on this one)
     n = min(len(a), len(b))
     assert np.abs(b["speed_mps"].to_numpy()[:n] - a["speed_mps"].to_numpy()[:n]).mean() > 0.05
     assert b["gap_m"].min() < a["gap_m"].min() - 0.5
+    assert b["accel_applied_mps2"].min() < a["accel_applied_mps2"].min() - 0.05

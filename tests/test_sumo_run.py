@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import pandas as pd
 import pytest
@@ -22,31 +23,35 @@ DURATION_S = 40.0
 @pytest.fixture(scope="module")
 def highway_run(policy, tmp_path_factory):
     out = tmp_path_factory.mktemp("hw") / "run"
+    start = time.perf_counter()
     summary = run_scenario(load_scenario("highway"), policy, out, ALLOW)
-    return out, summary
+    return out, summary, time.perf_counter() - start
 
 
 ALLOW = RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False,
                   controller=ControllerConfig(envelope="allow"))
-"""The shipped highway is far outside the shipped policy's envelope: keep learned control."""
+"""Learned drivers keep control where a decision leaves their training envelope (it is
+counted, not handed to SUMO), so that every decision they would make is in the trace."""
 
 
 def test_outputs_and_summary(highway_run):
-    out, summary = highway_run
+    out, summary, wall = highway_run
     for name in ("traces.parquet", "fcd.parquet", "ssm.xml", "ssm_conflicts.csv",
                  "collisions.xml", "collisions.csv", "summary.json"):
         assert (out / name).is_file(), name
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["steps"] == int(DURATION_S / 0.1)
     assert 0 < summary["learned_vehicles"] < summary["vehicles"]
-    assert summary["real_time_factor"] > 0
+    # simulated seconds per second of stepping, which is most of the run's wall time (the
+    # rest: starting SUMO, writing the outputs)
+    assert 0.5 * wall < DURATION_S / summary["real_time_factor"] <= wall
     assert summary["learned_control_steps"] > 0
     assert summary["collisions"] == 0
 
 
 def test_learned_drivers_stay_inside_their_training_envelope(highway_run, policy):
     """The highway is NGSIM's congested regime: >= 90 % of learned decisions inside."""
-    out, summary = highway_run
+    out, summary, _ = highway_run
     share = envelope_share(read_trace(out), policy.envelope)
     assert share["decisions"] > 1000
     assert share["inside_share"] >= 0.9
@@ -54,7 +59,7 @@ def test_learned_drivers_stay_inside_their_training_envelope(highway_run, policy
 
 
 def test_cli_demand_scale_scales_the_inserted_vehicles(highway_run, policy_path, tmp_path):
-    out, _ = highway_run
+    out, _, _ = highway_run
     half = tmp_path / "half"
     assert main(["run", "highway", "--policy", str(policy_path), "--duration", "30",
                  "--demand-scale", "0.5", "--no-progress", "--out", str(half)]) == 0
@@ -68,7 +73,7 @@ def test_cli_demand_scale_scales_the_inserted_vehicles(highway_run, policy_path,
 
 
 def test_trace_schema_and_no_vehicle_dropped(highway_run):
-    out, _ = highway_run
+    out, _, _ = highway_run
     trace = pd.read_parquet(out / "traces.parquet")
     assert list(trace.columns) == trace_columns(10)
     fcd = pd.read_parquet(out / "fcd.parquet")
@@ -100,7 +105,7 @@ def summary_counts_match(out, trace) -> bool:
 
 
 def test_same_seed_same_traces(highway_run, policy, tmp_path):
-    out, _ = highway_run
+    out, _, _ = highway_run
     again = tmp_path / "again"
     run_scenario(load_scenario("highway"), policy, again, ALLOW)
     pd.testing.assert_frame_equal(pd.read_parquet(out / "traces.parquet"),
@@ -110,7 +115,7 @@ def test_same_seed_same_traces(highway_run, policy, tmp_path):
 def test_envelope_handover_and_allow(highway_run, policy, tmp_path):
     """By default a decision outside the envelope is SUMO's for that step (out_of_envelope);
     'allow' keeps learned control and counts the same decisions as outside."""
-    _, allowed = highway_run
+    _, allowed, _ = highway_run
     handed = run_scenario(load_scenario("highway"), policy, tmp_path / "h",
                           RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False))
     a, h = allowed["envelope"], handed["envelope"]
