@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections import Counter
 from pathlib import Path
 
 from atd3_sumo.policy_file import load_policy
@@ -73,6 +74,8 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
                     if entries.update(vid, nxt[0] if nxt else None, reach, state_of):
                         red_by["learned" if vid in learned else "sumo"] += 1
             summary = drivers.summary()
+            collisions = _collisions_by_type(drivers.collisions, learned)
+            drivers.close()
         finally:
             libsumo.close()
     steps = summary["learned_vehicle_steps"]
@@ -83,12 +86,25 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
         "red_entries_learned": red_by["learned"], "red_entries_sumo": red_by["sumo"],
         "collisions": summary["collisions"],
         "collisions_involving_learned": summary["collisions_involving_learned"],
+        **collisions,
         "learned_control_share": summary["learned_control_steps"] / steps if steps else None,
         "handovers_to_sumo_vehicle_steps": summary["handovers_to_sumo_vehicle_steps"],
         "interventions_vehicle_steps": summary["interventions_vehicle_steps"],
         "teleports": summary["faults"]["teleports"],
         "wall_time_s": time.perf_counter() - wall0,
     }
+
+
+def _collisions_by_type(records: list[dict], learned: set) -> dict:
+    """Colliding pairs by SUMO's collision type ('collision' on a lane, 'junction' for
+    overlapping vehicles inside a junction, ...), all and with a learned vehicle."""
+    first: dict[tuple, str] = {}
+    for c in records:
+        first.setdefault(tuple(sorted((c["collider"], c["victim"]))), c["type"])
+    by_type, with_learned = Counter(first.values()), Counter(
+        kind for pair, kind in first.items() if learned.intersection(pair))
+    return {"collision_pairs_by_type": dict(by_type),
+            "collision_pairs_involving_learned_by_type": dict(with_learned)}
 
 
 def libsumo_begin(cfg: Path) -> float:

@@ -79,6 +79,7 @@ def _config(folder: Path, step_length: float = 0.1, net: str = "ramps.net.xml",
            <additional-files value="vss.add.xml"/></input>
     <time><begin value="0"/><end value="150"/><step-length value="{step_length}"/></time>
     <processing>{mingap}<collision.check-junctions value="true"/>
+        <step-method.ballistic value="true"/>
         <time-to-teleport value="-1"/></processing>
     <output><tripinfo-output value="tripinfo.xml"/></output>
     <random_number><seed value="7"/></random_number>

@@ -109,9 +109,10 @@ def _print(summary: dict, out: Path) -> int:
 
 def cmd_run(args) -> int:
     from atd3_sumo.sumo.runner import run_sumocfg
+    from atd3_sumo.sumo.sumocfg import is_sumo_config
 
     cfg = _run_config(args)
-    if args.scenario.endswith(".sumocfg"):
+    if is_sumo_config(args.scenario):
         if args.episode or args.demand_scale != 1.0:
             raise ValueError("--episode and --demand-scale apply to the shipped kind of "
                              "scenario; a .sumocfg runs with its own demand")
@@ -182,7 +183,8 @@ def cmd_zones(args) -> int:
 def register(subparsers) -> None:
     """Add the run, demo and zones commands."""
     p = subparsers.add_parser("run", help="run a SUMO scenario headless with learned drivers")
-    p.add_argument("scenario", help="your own SUMO configuration (a .sumocfg, run as it is), "
+    p.add_argument("scenario", help="your own SUMO configuration (a .sumocfg or any file "
+                   "sumo -c reads, run as it is), "
                    "a shipped scenario name (highway, ring, ngsim_replay) or a scenario "
                    "folder / scenario.json")
     p.add_argument("--out", help="output folder, replaced when the run is done (default: "

@@ -144,6 +144,7 @@ class LearnedDriverController:
         learned vehicle's passage of a stop line on red."""
         self._has_signals = sumo.trafficlight.getIDCount() > 0
         self._time_s = math.nan  # of the step being made
+        self._interval_s = self.dt_s  # until the next step
         self._lane_path: dict[str, tuple] = {}  # internal lane -> it and its internal successors
         self._lane_foes: dict[str, tuple] = {}  # internal lane -> its internal foe lanes
         self.window_breaks: Counter = Counter()
@@ -176,6 +177,7 @@ class LearnedDriverController:
             "max_speed_mps": np.zeros(capacity),
             "last_leader": np.full(capacity, "", dtype=object),
             "learned_mode": np.zeros(capacity, bool),
+            "own_speed_mode": np.full(capacity, SUMO_SPEED_MODE, np.int64),
             "glance_left": np.zeros(capacity, np.int64),
             "last_lane": np.full(capacity, -1, np.int64),
         }
@@ -209,6 +211,7 @@ class LearnedDriverController:
         self.emergency_decel_mps2[s] = v.getEmergencyDecel(vehicle)
         self.accel_mps2[s] = v.getAccel(vehicle)
         self.max_speed_mps[s] = v.getMaxSpeed(vehicle)
+        self.own_speed_mode[s] = v.getSpeedMode(vehicle)
         self.learned_mode[s] = False
         self.yielding[s] = False
         self.glance_left[s] = 0
@@ -227,6 +230,19 @@ class LearnedDriverController:
         self._order = None
         self.caps.forget(vehicle)
         self.signals.forget(vehicle)
+
+    def release(self) -> None:
+        """Give every tracked vehicle back to SUMO with the speed mode it had when it was
+        registered (the vehicles stay tracked; the next step may take them again)."""
+        v = self.sumo.vehicle
+        for vid in self._ids:
+            s = self._slot[vid]
+            if self.learned_mode[s]:
+                try:
+                    v.setSpeedMode(vid, int(self.own_speed_mode[s]))
+                except self.sumo.TraCIException:  # left the simulation since the last step
+                    pass
+                self.learned_mode[s] = False
 
     def prefill(self, vehicle: str, observations: np.ndarray) -> None:
         """Seed a driver's window with known past observations (oldest first), e.g. the
@@ -278,12 +294,15 @@ class LearnedDriverController:
 
     # -- one step ---------------------------------------------------------------------
 
-    def step(self, time_s: float) -> dict:
+    def step(self, time_s: float, interval_s: float | None = None) -> dict:
         """Observe, decide and command every learned driver (after :meth:`sync`); returns
         this step's columns: the trace columns (:mod:`atd3_sumo.sumo.outputs`) plus
         ``in_envelope`` (int8: 1 inside, 0 outside, -1 not a decision) and ``hard_braking``
-        (a learned decision braking harder than the vehicle type's ``decel``)."""
+        (a learned decision braking harder than the vehicle type's ``decel``).
+        ``interval_s``: how long the commands must last, s: the SUMO steps until the next
+        call (default one step); the fail-safes bound the acceleration for that long."""
         self._time_s = time_s
+        self._interval_s = self.dt_s if interval_s is None else float(interval_s)
         obs = self._observe()
         ready, reason = self._readiness(obs)
         decision = self._decide(obs, ready, reason)
@@ -437,7 +456,7 @@ class LearnedDriverController:
         for i, vid in enumerate(ids.tolist()):
             nxt = v.getNextTLS(vid)
             first = nxt[0] if nxt else None
-            reach = (speed[i] + accel[i] * self.dt_s) * self.dt_s + 0.5
+            reach = (speed[i] + accel[i] * self._interval_s) * self._interval_s + 0.5
             if self.signals.update(vid, first, reach, state_of):
                 who = "learned" if self.learned_mode[slots[i]] else "sumo"
                 self.red_entries.append((vid, *self.signals.on_red[-1][1:], self._time_s,
@@ -544,7 +563,7 @@ class LearnedDriverController:
                                      obs["leader_speed_mps"][k],
                                      np.minimum(obs["lane_limit_mps"][k],
                                                 self.max_speed_mps[slots]),
-                                     obs["zone_limit_mps"][k], self.dt_s,
+                                     obs["zone_limit_mps"][k], self._interval_s,
                                      self.config.failsafe,
                                      self.emergency_decel_mps2[slots], self.accel_mps2[slots])
             commanded[k], applied[k], reason[k] = accel, a, why
@@ -564,9 +583,9 @@ class LearnedDriverController:
         for i in np.flatnonzero(ready & ~mode):
             v.setSpeedMode(ids[i], LEARNED_SPEED_MODE)
         for i in np.flatnonzero(~ready & mode):
-            v.setSpeedMode(ids[i], SUMO_SPEED_MODE)
+            v.setSpeedMode(ids[i], int(self.own_speed_mode[slots[i]]))
         self.learned_mode[slots] = ready
-        set_accel, dt = v.setAcceleration, self.dt_s
+        set_accel, dt = v.setAcceleration, self._interval_s
         for vid, a in zip(ids[ready].tolist(), applied[ready].tolist(), strict=True):
             set_accel(vid, a, dt)
         # the caps bind whenever SUMO drives; apply() is a no-op where no zone limit

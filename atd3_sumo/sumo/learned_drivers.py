@@ -6,20 +6,33 @@ uses at every step.
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.sumo.learned_drivers import LearnedDrivers
 
-    libsumo.start(["sumo", "-c", "motorway.sumocfg"])          # step length 0.1 s
-    drivers = LearnedDrivers(load_policy("policies/atd3_ngsim.pt"), vtypes=["car"])
+    libsumo.start(["sumo", "-c", "motorway.sumocfg", "--seed", "7"])   # step length 0.1 s
+    drivers = LearnedDrivers(load_policy("policies/atd3_ngsim.pt"), vtypes=["car"], seed=7)
     while libsumo.simulation.getMinExpectedNumber() > 0:
         libsumo.simulationStep()
         drivers.step()
     traces, summary = drivers.traces(), drivers.summary()     # a DataFrame, a dict
+    drivers.close()                                           # speed modes given back
     libsumo.close()
 
 Learned drivers are chosen at departure (:class:`~atd3_sumo.sumo.selection.LearnedSelection`:
 by vType, by the ``has.atd3.device`` parameter, or by a seeded share); each one's own vType
 parameters feed the fail-safes and the hand-over to SUMO. :meth:`LearnedDrivers.step` runs
 the controller (:mod:`atd3_sumo.sumo.controller`) and streams one trace row per learned
-vehicle (:mod:`atd3_sumo.sumo.outputs`): to ``traces_dir`` if given, else to a temporary
-folder that :meth:`LearnedDrivers.traces` reads back.
+vehicle (:mod:`atd3_sumo.sumo.outputs`): to ``traces_dir`` if given (made if missing), else
+to a temporary folder; :meth:`LearnedDrivers.traces` reads every row so far, mid-run too.
+
+Created mid-run, it takes over the selected vehicles already on the road (at its first
+:meth:`~LearnedDrivers.step`). SUMO may make any number of steps between two calls: the
+vehicles that came and went meanwhile are found from SUMO's vehicle list, and time is
+SUMO's (collisions and teleports are those SUMO reports for the step before each call).
+The learned drivers then decide at the calls: each command lasts, and the fail-safes bound
+it, for as long as the interval since the previous call (the policy learned 0.1 s
+decisions; a loop that lengthens its interval leaves the last commands running out early).
+Each call runs the actor on one torch thread, as ``atd3-sumo run`` does, so that SUMO
+started with ``--seed S`` and ``LearnedDrivers(..., seed=S)`` give ``atd3-sumo run CFG
+--seed S``'s traces exactly. :meth:`LearnedDrivers.listener` wraps it as a
+``traci.StepListener`` (sumo-gui through traci).
 """
 
 from __future__ import annotations
@@ -27,6 +40,7 @@ from __future__ import annotations
 import math
 import shutil
 import tempfile
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -41,6 +55,7 @@ from atd3_sumo.sumo.selection import LearnedSelection
 from atd3_sumo.sumo.sumo_drivers import SumoDriverEffects
 from atd3_sumo.sumo.sumocfg import POLICY_STEP_HINT, SumoConfigError, scan_routes
 from atd3_sumo.sumo.zones import ZoneSpeedCaps
+from atd3_sumo.torch_threads import one_torch_thread
 
 LEARNED_VEHICLE_COLUMNS = ("vehicle", "vtype", "selected_by", "depart_s")
 """Columns of :meth:`LearnedDrivers.learned_vehicles`."""
@@ -101,10 +116,21 @@ class LearnedDrivers:
                                                   config=config, sumo=sumo)
         self.effects = SumoDriverEffects(scenario, self.corridor, self.caps, self.dt_s,
                                          seed=seed * 2 + 2, sumo=sumo)
+        self.step_method = "ballistic" if sumo.simulation.getOption(
+            "step-method.ballistic") == "true" else "euler"
+        """SUMO's position update; the policy learned the ballistic one (the trapezoid)."""
+        if self.step_method == "euler":
+            warnings.warn(
+                "the simulation integrates positions with SUMO's default Euler update "
+                "(x += v(t+dt)·dt), the policy was trained with the ballistic one (x += (v(t) "
+                "+ v(t+dt))/2·dt): gaps drift by up to a·dt²/2 per step from what the policy "
+                'learned; add <step-method.ballistic value="true"/> to the <processing> '
+                "section of the configuration to match it", stacklevel=2)
         self._own_dir = None
         if traces_dir is None:
             self._own_dir = Path(tempfile.mkdtemp(prefix="atd3-traces-"))
             traces_dir = self._own_dir
+        Path(traces_dir).mkdir(parents=True, exist_ok=True)
         self.writer = TraceWriter(Path(traces_dir) / "traces", policy.history_steps, csv,
                                   block_steps)
         self.tally = RunTally()
@@ -119,15 +145,28 @@ class LearnedDrivers:
         self._learned_ids: set[str] = set()
         self.time_s = math.nan
         """Simulated time of the state the last :meth:`step` read, s (FCD's label)."""
+        self._present: set[str] = set()  # vehicles in the simulation at the last call
+        self._closed = False
 
     def step(self) -> dict:
         """Observe, decide and command every learned driver for the state SUMO has just
         reached; returns this step's trace columns (see LearnedDriverController.step)."""
         sumo = self.sumo
         # getTime() has moved on to the next step; FCD labels this state a step earlier
-        t = self.time_s = round(sumo.simulation.getTime() - self.dt_s, 6)
-        departed = sumo.simulation.getDepartedIDList()
-        arrived = sumo.simulation.getArrivedIDList()
+        t = round(sumo.simulation.getTime() - self.dt_s, 6)
+        first = not math.isfinite(self.time_s)
+        steps = 1 if first else round((t - self.time_s) / self.dt_s)
+        one_step = steps == 1 and not first
+        self.time_s = t
+        if one_step:
+            departed = sumo.simulation.getDepartedIDList()
+            arrived = sumo.simulation.getArrivedIDList()
+            self._present.difference_update(arrived)
+            self._present.update(departed)
+        else:  # the first call, or SUMO made several steps since the last one
+            now = set(sumo.vehicle.getIDList())
+            departed, arrived = sorted(now - self._present), sorted(self._present - now)
+            self._present = now
         self.vehicles += len(departed)
         learned, others = [], []
         for vid in departed:
@@ -144,7 +183,8 @@ class LearnedDrivers:
                              {x for c in collisions for x in (c.collider, c.victim)})
         self.effects.sync(arrived, others)
         self.effects.step()
-        cols = self.controller.step(t)
+        with one_torch_thread():  # commands last as long as the last call's interval
+            cols = self.controller.step(t, max(steps, 1) * self.dt_s)
         self.tally.add(cols)
         self.writer.append(cols)
         self.collisions += [collision_record(c, t) for c in collisions]
@@ -162,16 +202,37 @@ class LearnedDrivers:
         return pd.DataFrame(self._learned, columns=list(LEARNED_VEHICLE_COLUMNS))
 
     def close(self) -> Path:
-        """Finish the trace file (idempotent); returns its path."""
-        self.writer.close()
+        """Give every learned vehicle still in the simulation back to SUMO (its own speed
+        mode again) and finish the trace file (idempotent); returns the file's path. Call
+        it before closing the simulation."""
+        if not self._closed:
+            self.controller.release()
+            self.writer.close()
+            self._closed = True
         return self.writer.path
 
     def traces(self):
-        """The whole trace as a DataFrame (finishes the trace file first)."""
+        """Every trace row so far, as a DataFrame; the run may go on."""
         import pandas as pd
 
-        path = self.close()
-        return pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
+        if self._closed:
+            path = self.writer.path
+            return pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
+        return self.writer.snapshot()
+
+    def listener(self):
+        """This object as a ``traci.StepListener`` (``traci.addStepListener(...)``), which
+        calls :meth:`step` after every ``traci.simulationStep()``."""
+        import traci
+
+        drivers = self
+
+        class Listener(traci.StepListener):
+            def step(self, t=0):
+                drivers.step()
+                return True
+
+        return Listener()
 
     def summary(self) -> dict:
         """What the run did so far: vehicles, learned drivers and how they were chosen,
@@ -211,6 +272,7 @@ class LearnedDrivers:
                        "invalid_action_vehicle_steps":
                            tally.reason_steps.get("invalid_action", 0)},
             "trace_rows": self.writer.table.rows,
+            "step_method": self.step_method,
         }
 
     def __del__(self):

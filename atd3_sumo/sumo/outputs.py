@@ -63,7 +63,9 @@ def trace_schema(history_steps: int):
 class StreamedTable:
     """One output table written block by block with a fixed schema: a Parquet file (one
     row group per block) or a CSV file (header once). The file exists, with its schema,
-    once :meth:`close` has run, even when no row was written."""
+    once :meth:`close` has run, even when no row was written. :meth:`snapshot` reads every
+    row so far while writing goes on (the rows so far are finished as a part file, which
+    :meth:`close` merges back)."""
 
     def __init__(self, path: Path, schema, csv: bool = False):
         self.path = Path(path)
@@ -71,6 +73,7 @@ class StreamedTable:
         self.csv = csv
         self.rows = 0
         self._writer = None
+        self._parts: list[Path] = []
 
     def _open(self):
         if self.csv:
@@ -94,8 +97,51 @@ class StreamedTable:
             self._writer.write_table(table.select(self.schema.names).cast(self.schema))
             self.rows += table.num_rows
 
+    def _read(self, path: Path):
+        import pyarrow.csv as pc
+        import pyarrow.parquet as pq
+
+        if self.csv:
+            types = {f.name: f.type for f in self.schema}
+            return pc.read_csv(str(path), convert_options=pc.ConvertOptions(
+                column_types=types, strings_can_be_null=True)).cast(self.schema)
+        return pq.read_table(str(path))
+
+    def _end_part(self) -> None:
+        """Finish the open file as the next part."""
+        if self._writer not in (None, False):
+            self._writer.close()
+            part = self.path.with_name(f".{self.path.name}.part{len(self._parts)}")
+            self.path.rename(part)
+            self._parts.append(part)
+            self._writer = None
+
+    def snapshot(self):
+        """Every row written so far, as a pyarrow Table; writing may go on."""
+        import pyarrow as pa
+
+        if self._writer is False:
+            return self._read(self.path)
+        self._end_part()
+        return pa.concat_tables([self.schema.empty_table()]
+                                + [self._read(p) for p in self._parts])
+
     def close(self) -> None:
         """Finish the file (idempotent)."""
+        if self._parts:
+            self._end_part()
+            parts, self._parts = self._parts, []
+            self._writer = self._open()
+            for part in parts:
+                if self.csv:
+                    self._writer.write_table(self._read(part))
+                else:
+                    import pyarrow.parquet as pq
+
+                    f = pq.ParquetFile(str(part))
+                    for g in range(f.num_row_groups):
+                        self._writer.write_table(f.read_row_group(g))
+                part.unlink()
         if self._writer is None:
             self._writer = self._open()
         if self._writer is not False:
@@ -141,6 +187,11 @@ class TraceWriter:
         self._steps = []
         self.table.write(pa.table({c: pa.array(out[c], type=self.table.schema.field(c).type)
                                    for c in self.table.schema.names}))
+
+    def snapshot(self):
+        """Every row so far, as a pandas DataFrame; writing goes on."""
+        self.flush()
+        return self.table.snapshot().to_pandas()
 
     def close(self) -> None:
         """Write what is buffered and finish the file."""

@@ -244,6 +244,9 @@ class Launch:
     """Output options the user's configuration sets itself (left to it)."""
     gui: bool = False
     """Run in sumo-gui through TraCI, learned vehicles coloured by attention entropy."""
+    own_collisions: bool = False
+    """The configuration's own collision and teleport options are in force, not the
+    RunConfig's (a user's configuration)."""
 
 
 def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
@@ -283,7 +286,7 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
             command += ["--end", str(end)]
         steps = None if end is None else int(round((end - sumocfg.begin_s) / DT_S))
         return Launch(command, steps, vtypes=vtypes, share=cfg.share,
-                      marked_ids=scan.device_ids, taken=taken, gui=gui)
+                      marked_ids=scan.device_ids, taken=taken, gui=gui, own_collisions=True)
 
     return _run(setup, scenario, policy, out_dir, cfg, StepHook(),
                 {"scenario": str(sumocfg.path)},
@@ -409,14 +412,14 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
                     break
             bar.close()
             wall = time.perf_counter() - wall0
+            finalize0 = time.perf_counter()
+            drivers.close()  # gives the speed modes back while SUMO still runs
         finally:
             try:
                 sumo.close()
             except Exception:  # noqa: BLE001 - a closed sumo-gui has nothing left to close
                 if not launch.gui:
                     raise
-    finalize0 = time.perf_counter()
-    drivers.close()
     if fcd is not None:
         fcd.pump(final=True)
         (staging / FCD_CSV).unlink(missing_ok=True)
@@ -459,8 +462,17 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
         "wall_time_s": wall,
         "output_finalize_s": finalize,
         "real_time_factor": completed * DT_S / wall if wall > 0 else None,
-        "run_config": asdict(cfg),
+        "run_config": _run_config_in_force(cfg, launch),
     }
+
+
+def _run_config_in_force(cfg: RunConfig, launch: Launch) -> dict:
+    """The run's settings; a user's configuration keeps its own collision and teleport
+    options (stated in ``collision_definition``), so the RunConfig's are left out."""
+    out = asdict(cfg)
+    if launch.own_collisions:
+        del out["collision_action"], out["time_to_teleport_s"]
+    return out
 
 
 def _start(sumo, command: list, staging: Path) -> None:

@@ -1,6 +1,7 @@
-"""A user's own SUMO configuration (``.sumocfg``), read as SUMO reads it, and what its route
-and additional files define: vTypes, vTypeDistributions, which vTypes vehicles use, and
-which vehicles, flows and vTypes carry the ``has.atd3.device`` parameter.
+"""A user's own SUMO configuration (a ``.sumocfg``, or any file name SUMO reads with ``-c``),
+read by SUMO itself, and what its route and additional files (plain or gzipped) define:
+vTypes, vTypeDistributions, which vTypes vehicles use, and which vehicles, flows and vTypes
+carry the ``has.atd3.device`` parameter.
 
 Nothing is rewritten: the run loads the configuration itself (``sumo -c``) and adds only
 the options atd3-sumo needs (its outputs, and a seed when one is asked for).
@@ -8,7 +9,11 @@ the options atd3-sumo needs (its outputs, and a seed when one is asked for).
 
 from __future__ import annotations
 
+import gzip
 import math
+import os
+import subprocess
+import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,18 +25,31 @@ POLICY_STEP_HINT = ('set <step-length value="0.1"/> in the <time> section of {pa
 """How to fix a configuration whose step length is not the policy's."""
 
 
+FILE_OPTION_SUFFIXES = ("-file", "-files", "-output")
+"""How SUMO's options that name files end."""
+CONFIG_ROOTS = ("configuration", "sumoConfiguration")
+"""Root elements of a SUMO configuration file."""
+
+
 class SumoConfigError(ValueError):
     """A SUMO configuration or one of its files cannot be used as it is."""
 
 
+def is_sumo_config(path: str | Path) -> bool:
+    """Whether a command-line argument names a SUMO configuration (an existing file that is
+    not a scenario.json), whatever its suffix."""
+    p = Path(path)
+    return p.is_file() and p.suffix != ".json"
+
+
 @dataclass(frozen=True)
 class SumoConfig:
-    """The options of a .sumocfg file, as written in it."""
+    """The options a SUMO configuration file sets, as SUMO read them."""
 
     path: Path
     """The configuration file (absolute)."""
     options: dict = field(default_factory=dict)
-    """Option name -> value, as written (relative paths are relative to the file)."""
+    """Option name -> value (files named by absolute paths)."""
 
     @property
     def directory(self) -> Path:
@@ -41,7 +59,7 @@ class SumoConfig:
     def files(self, option: str) -> list[Path]:
         """The files an option names (comma- or space-separated), absolute."""
         text = self.options.get(option, "")
-        return [(self.directory / p).resolve() for p in text.replace(",", " ").split()]
+        return [Path(p) for p in text.replace(",", " ").split()]
 
     def number(self, option: str, default: float) -> float:
         """A numeric option (SUMO also accepts times as 'HH:MM:SS'; not here)."""
@@ -79,19 +97,40 @@ class SumoConfig:
 
 
 def read_sumocfg(path: str | Path) -> SumoConfig:
-    """Read a .sumocfg's options; raises SumoConfigError (or FileNotFoundError) saying what
-    is wrong. Options are elements with a ``value`` attribute, in any section."""
+    """Read a SUMO configuration's options with SUMO's own reader (``sumo -c PATH
+    --save-configuration``: any file name, SUMO's own parsing of every option); raises
+    SumoConfigError (or FileNotFoundError) saying what is wrong."""
+    from atd3_sumo.sumo.binaries import sumo_binary
+
     p = Path(path).resolve()
     if not p.is_file():
         raise FileNotFoundError(f"SUMO configuration {p} does not exist")
     try:
         root = ET.parse(p).getroot()
     except ET.ParseError as exc:
-        raise SumoConfigError(f"{p} is not valid XML: {exc}") from exc
-    if root.tag != "configuration":
-        raise SumoConfigError(f"{p}: the root element is <{root.tag}>, not <configuration> "
-                              "(a .sumocfg file)")
-    options = {el.tag: el.get("value") for el in root.iter() if el.get("value") is not None}
+        raise SumoConfigError(f"{p} is not a SUMO configuration: not valid XML ({exc})") \
+            from exc
+    if root.tag not in CONFIG_ROOTS:
+        raise SumoConfigError(f"{p} is not a SUMO configuration: its root element is "
+                              f"<{root.tag}>, not <configuration>")
+    with tempfile.TemporaryDirectory(prefix="atd3-cfg-") as tmp:
+        saved = Path(tmp) / "saved.sumocfg"
+        said = subprocess.run([sumo_binary("sumo"), "-c", str(p), "--save-configuration",
+                               str(saved)], capture_output=True, text=True)
+        if said.returncode != 0 or "Error" in said.stderr or not saved.is_file():
+            raise SumoConfigError(f"SUMO cannot read the configuration {p}: "
+                                  f"{said.stderr.strip() or said.stdout.strip()}")
+        options = {}
+        # SUMO writes file names relative to the saved copy: they are made absolute (SUMO
+        # names its file options *-file, *-files, *-output)
+        for el in ET.parse(saved).getroot().iter():
+            value = el.get("value")
+            if value is None:
+                continue
+            if el.tag.endswith(FILE_OPTION_SUFFIXES):
+                value = ",".join(os.path.normpath(os.path.join(tmp, n))
+                                 for n in value.replace(",", " ").split())
+            options[el.tag] = value
     if "net-file" not in options:
         raise SumoConfigError(f"{p}: no <net-file> in its <input> section")
     return SumoConfig(p, options)
@@ -144,31 +183,39 @@ def scan_routes(files) -> RouteScan:
             raise FileNotFoundError(f"route or additional file {f} does not exist")
         stack: list[ET.Element] = []
         try:
-            for event, el in ET.iterparse(str(f), events=("start", "end")):
-                if event == "start":
-                    stack.append(el)
-                    continue
-                stack.pop()
-                parent = stack[-1] if stack else None
-                if el.tag == "vType":
-                    vtypes.add(el.get("id"))
-                    if _marked(el):
-                        marked_types.add(el.get("id"))
-                    if parent is not None and parent.tag == "vTypeDistribution":
-                        dists.setdefault(parent.get("id"), []).append(el.get("id"))
-                elif el.tag == "vTypeDistribution":
-                    members = (el.get("vTypes") or "").split()
-                    dists.setdefault(el.get("id"), []).extend(members)
-                elif el.tag in VEHICLE_TAGS:
-                    used.add(el.get("type", "DEFAULT_VEHTYPE"))
-                    if _marked(el):
-                        marked.add(el.get("id"))
-                    if parent is not None:
-                        parent.remove(el)  # keeps memory flat over long route files
+            with _open_xml(f) as xml:
+                for event, el in ET.iterparse(xml, events=("start", "end")):
+                    if event == "start":
+                        stack.append(el)
+                        continue
+                    stack.pop()
+                    parent = stack[-1] if stack else None
+                    if el.tag == "vType":
+                        vtypes.add(el.get("id"))
+                        if _marked(el):
+                            marked_types.add(el.get("id"))
+                        if parent is not None and parent.tag == "vTypeDistribution":
+                            dists.setdefault(parent.get("id"), []).append(el.get("id"))
+                    elif el.tag == "vTypeDistribution":
+                        members = (el.get("vTypes") or "").split()
+                        dists.setdefault(el.get("id"), []).extend(members)
+                    elif el.tag in VEHICLE_TAGS:
+                        used.add(el.get("type", "DEFAULT_VEHTYPE"))
+                        if _marked(el):
+                            marked.add(el.get("id"))
+                        if parent is not None:
+                            parent.remove(el)  # keeps memory flat over long route files
         except ET.ParseError as exc:
             raise SumoConfigError(f"{f} is not valid XML: {exc}") from exc
     return RouteScan(frozenset(vtypes), {k: tuple(v) for k, v in dists.items()},
                      frozenset(used), frozenset(marked), frozenset(marked_types))
+
+
+def _open_xml(path):
+    """An XML file opened for reading, gzipped or not (SUMO reads both under any name)."""
+    with open(path, "rb") as f:
+        magic = f.read(2)
+    return gzip.open(path) if magic == b"\x1f\x8b" else open(path, "rb")
 
 
 def _marked(el) -> bool:
