@@ -242,13 +242,21 @@ def test_overlay_zone_binds_on_a_user_network(ramps, tmp_path):
         "hotspot": {"edge": "b_c", "pos_m": 0, "length_m": 100}}))
     out = tmp_path / "z"
     assert main(["run", str(ramps), "--learned-vtype", "car", "--overlay", str(overlay),
-                 "--duration", "90", "--out", str(out), "--no-progress"]) == 0
+                 "--duration", "150", "--out", str(out), "--no-progress"]) == 0
     trace = pd.read_parquet(out / "traces.parquet")
     # past its first 20 m (a driver entering from SUMO's control may carry a little more)
     inside = trace[trace["in_zone"] & (trace["control"] == "learned")
                    & trace["chainage_m"].between(320.0, 450.0)]
     assert len(inside) > 50 and inside["speed_mps"].max() <= 6.0 + 1e-6
     assert (trace.loc[trace["edge"] == "r_b", "chainage_m"].isna()).all()  # off the corridor
+    # the zone capped SUMO's drivers without renaming their vTypes (no 'car@main.3' copies)
+    # in the user's own outputs
+    import xml.etree.ElementTree as ET
+
+    types = {t.get("vType") for t in ET.parse(ramps.parent / "tripinfo.xml").iter("tripinfo")}
+    assert types and types <= {"car", "truck", "bus"}
+    fcd = pd.read_parquet(out / "fcd.parquet")
+    assert set(fcd["vehicle_type"]) <= {"car", "truck", "bus"}
 
 
 def test_sumocfg_reading(tmp_path):

@@ -1,13 +1,18 @@
 """Run outputs: attention traces, FCD, SSM conflicts (de-duplicated), collisions, and the
 counts a run summary reports.
 
-``traces.parquet`` has one row per learned vehicle per step; ``(vehicle, time_s)`` joins
-with SUMO's FCD output (``timestep_time``, ``vehicle_id``), which is written for the same
-instant the controller reads. Columns (SI units in the names):
+``traces.parquet`` has one row per learned vehicle per step. It joins with ``fcd.parquet``
+(SUMO's FCD output, SUMO's own column names, written for the same instant the controller
+reads) on trace ``(vehicle, time_s)`` = FCD ``(vehicle_id, timestep_time)``::
+
+    trace.merge(fcd, left_on=["vehicle", "time_s"], right_on=["vehicle_id", "timestep_time"])
+
+Columns (SI units in the names):
 
 vehicle, time_s, edge, lane, position_m (on the lane), chainage_m (along the main line,
 NaN off it), speed_mps, gap_m (bumper to bumper, NaN without leader), dv_mps (leader minus
-follower), leader, accel_cmd_mps2 (the actor's command, NaN when SUMO drives),
+follower), leader (its id; ``tls:<signal id>`` where a red or stoppable yellow signal's
+stop line was the standing leader, :mod:`atd3_sumo.sumo.right_of_way`), accel_cmd_mps2 (the actor's command, NaN when SUMO drives),
 accel_applied_mps2 (after the fail-safes), beta_1..beta_T (attention, oldest first),
 attention_entropy (nats), in_zone, in_ad, glancing, control ('learned' or 'sumo'),
 reason ('' or the fail-safe / hand-over reason).
@@ -205,10 +210,13 @@ class CsvToParquet:
     last one and writes them as one row group. SUMO's own Parquet writer keeps the whole
     file in memory until the run ends; this keeps memory flat."""
 
-    def __init__(self, source: Path, target: Path, schema, delimiter: str = ";"):
+    def __init__(self, source: Path, target: Path, schema, delimiter: str = ";",
+                 transform=None):
         self.source = Path(source)
         self.table = StreamedTable(target, schema)
         self.delimiter = delimiter
+        self.transform = transform or (lambda table: table)
+        """pyarrow Table -> Table, applied to every block before it is written."""
         self._offset = 0
         self._header = b""
 
@@ -228,11 +236,11 @@ class CsvToParquet:
                 self._header, chunk = chunk[:cut], chunk[cut:]
             if chunk.strip():
                 types = {f.name: f.type for f in self.table.schema}
-                self.table.write(pc.read_csv(
+                self.table.write(self.transform(pc.read_csv(
                     io.BytesIO(self._header + chunk),
                     parse_options=pc.ParseOptions(delimiter=self.delimiter),
                     convert_options=pc.ConvertOptions(column_types=types,
-                                                      strings_can_be_null=True)))
+                                                      strings_can_be_null=True))))
         if final:
             self.table.close()
 
@@ -246,6 +254,19 @@ def fcd_schema():
                       ("vehicle_y", f64), ("vehicle_angle", f32), ("vehicle_type", s),
                       ("vehicle_speed", f32), ("vehicle_pos", f32), ("vehicle_lane", s),
                       ("vehicle_edge", s), ("vehicle_slope", f32)])
+
+
+def fcd_rows(table):
+    """SUMO's FCD CSV block as fcd.parquet keeps it: the rows SUMO writes for a time step
+    with no vehicle are dropped, and ``vehicle_edge`` (which SUMO leaves empty for vehicles
+    on lanes) is the edge of ``vehicle_lane``."""
+    import pyarrow.compute as pc
+
+    table = table.filter(pc.is_valid(table["vehicle_id"]))
+    edge = pc.replace_substring_regex(table["vehicle_lane"], pattern=r"_[0-9]+$",
+                                      replacement="")
+    return table.set_column(table.schema.get_field_index("vehicle_edge"), "vehicle_edge",
+                            pc.coalesce(table["vehicle_edge"], edge))
 
 
 def event_starts(prev_ids, prev_flags, ids, flags) -> np.ndarray:

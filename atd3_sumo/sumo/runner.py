@@ -46,6 +46,7 @@ from atd3_sumo.sumo.outputs import (
     COLLISION_COLUMNS,
     CsvToParquet,
     emergency_braking_warnings,
+    fcd_rows,
     fcd_schema,
     read_ssm_conflicts,
     ssm_summary,
@@ -148,14 +149,19 @@ class StepHook:
         """Called after step k, before the controller observes it."""
 
 
-def output_options(staging: Path, ssm: SSMConfig | None, taken=frozenset()) -> list[str]:
+def output_options(staging: Path, ssm: SSMConfig | None, taken=frozenset(),
+                   precision: bool = True) -> list[str]:
     """atd3-sumo's SUMO outputs, written into ``staging``; an output the user's own
-    configuration sets (an option in ``taken``) is left to it; ``ssm`` None: no SSM."""
+    configuration sets (an option in ``taken``) is left to it; ``ssm`` None: no SSM;
+    ``precision``: 6 decimals in every output (SUMO's precision is global: a user's
+    configuration keeps its own)."""
     opts = []
     if "fcd-output" not in taken:
         # FCD as CSV, converted to Parquet as it grows (SUMO's own Parquet writer keeps the
         # whole file in memory); 6 decimals keep float32 precision
-        opts += ["--fcd-output", str(staging / FCD_CSV), "--precision", "6"]
+        opts += ["--fcd-output", str(staging / FCD_CSV)]
+        if precision:
+            opts += ["--precision", "6"]
     if "collision-output" not in taken:
         opts += ["--collision-output", str(staging / "collisions.xml")]
     if ssm is not None and ssm.engine == "sumo" and \
@@ -279,7 +285,8 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
     taken = frozenset(sumocfg.options)
 
     def setup(staging: Path) -> Launch:
-        command = ["sumo", "-c", str(sumocfg.path), *output_options(staging, cfg.ssm, taken)]
+        command = ["sumo", "-c", str(sumocfg.path),
+                   *output_options(staging, cfg.ssm, taken, precision=False)]
         if cfg.seed is not None:
             command += ["--seed", str(int(cfg.seed))]
         if cfg.duration_s is not None:
@@ -363,7 +370,8 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
     else:
         sumo = require_libsumo()
     fcd = None if "fcd-output" in launch.taken else \
-        CsvToParquet(staging / FCD_CSV, staging / "fcd.parquet", fcd_schema())
+        CsvToParquet(staging / FCD_CSV, staging / "fcd.parquet", fcd_schema(),
+                     transform=fcd_rows)
     seed = cfg.seed
     completed = 0
     with one_torch_thread():
