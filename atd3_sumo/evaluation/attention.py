@@ -15,17 +15,12 @@ import pandas as pd
 
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.rollout import Rollout
+from atd3_sumo.models.actors import attention_entropy
 
 
 def beta_columns(history: int) -> list[str]:
     """Trace column names of β, oldest observation first."""
     return [f"beta_{j}" for j in range(1, history + 1)]
-
-
-def attention_entropy(beta: np.ndarray) -> np.ndarray:
-    """Shannon entropy of attention over the last axis, nats (ln T when uniform)."""
-    b = np.clip(beta, 1e-12, 1.0)
-    return -np.sum(b * np.log(b), axis=-1)
 
 
 @dataclass(frozen=True)

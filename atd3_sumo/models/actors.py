@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -56,6 +57,13 @@ def affine_accel(u: torch.Tensor, accel_min_mps2: float, accel_max_mps2: float) 
     """Squash a pre-activation with tanh and map [-1, 1] linearly onto [accel_min, accel_max]:
     the action rescaling of gymnasium Box spaces in Stable-Baselines3 (0 is not kept at 0)."""
     return accel_min_mps2 + 0.5 * (torch.tanh(u) + 1.0) * (accel_max_mps2 - accel_min_mps2)
+
+
+def attention_entropy(beta: np.ndarray) -> np.ndarray:
+    """Shannon entropy of attention weights over the last axis, nats (ln T when uniform;
+    NaN rows give NaN)."""
+    b = np.clip(beta, 1e-12, 1.0)
+    return -np.sum(b * np.log(b), axis=-1)
 
 
 class AttentionActor(nn.Module):

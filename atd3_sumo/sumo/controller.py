@@ -64,7 +64,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from atd3_sumo.evaluation.attention import attention_entropy
+from atd3_sumo.models.actors import attention_entropy
 from atd3_sumo.observation import N_FEATURES, make_observation
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.distraction import GlanceProcess

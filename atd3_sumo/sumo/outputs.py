@@ -12,10 +12,11 @@ Columns (SI units in the names):
 vehicle, time_s, edge, lane, position_m (on the lane), chainage_m (along the main line,
 NaN off it), speed_mps, gap_m (bumper to bumper, NaN without leader), dv_mps (leader minus
 follower), leader (its id; ``tls:<signal id>`` where a red or stoppable yellow signal's
-stop line was the standing leader, :mod:`atd3_sumo.sumo.right_of_way`), accel_cmd_mps2 (the actor's command, NaN when SUMO drives),
-accel_applied_mps2 (after the fail-safes), beta_1..beta_T (attention, oldest first),
-attention_entropy (nats), in_zone, in_ad, glancing, control ('learned' or 'sumo'),
-reason ('' or the fail-safe / hand-over reason).
+stop line was the standing leader, :mod:`atd3_sumo.sumo.right_of_way`), accel_cmd_mps2
+(the actor's command, NaN when SUMO drives), accel_applied_mps2 (after the fail-safes),
+beta_1..beta_T (attention, oldest first), attention_entropy (nats), in_zone, in_ad,
+glancing, control ('learned' or 'sumo'), reason ('' or the fail-safe intervention /
+hand-over reason: :data:`INTERVENTION_REASONS`, :data:`HANDOVER_REASONS`).
 
 Every table is written as the run goes (:class:`StreamedTable`: Parquet row groups, or CSV
 blocks, every few hundred steps, with a fixed schema), so memory stays flat in run length.
