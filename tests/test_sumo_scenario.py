@@ -165,7 +165,7 @@ def test_glances_match_the_literature_defaults():
     for vid in range(2000):
         x = 0.0
         while x < ad.end_m:
-            steps_glancing += proc.update(str(vid), x, speed)
+            steps_glancing += proc.update(str(vid), x, 0, speed)
             x += speed * 0.1
     per_passage = proc.glances_started / 2000
     assert per_passage == pytest.approx(ad.glances_per_passage, rel=0.1)

@@ -337,3 +337,31 @@ def test_api_through_traci_gives_libsumos_traces(ramps, policy):
         traces[name] = drivers.traces()
     assert len(traces["libsumo"]) > 100
     pd.testing.assert_frame_equal(traces["libsumo"], traces["traci"])
+
+
+@pytest.mark.sumo
+def test_lane_placed_ad_is_seen_from_its_lane_and_the_network_is_read_once(ramps, tmp_path,
+                                                                        monkeypatch):
+    import sumolib
+
+    from atd3_sumo.sumo import geometry
+
+    reads = []
+    real = sumolib.net.readNet
+    monkeypatch.setattr(sumolib.net, "readNet", lambda *a, **k: reads.append(a) or real(*a, **k))
+    geometry._read_net.cache_clear()
+    overlay = tmp_path / "ad.json"
+    overlay.write_text(json.dumps({"ad_segments": [
+        {"lane": "a_b_1", "pos_m": 50, "length_m": 400, "glances_per_passage": 30}]}))
+    out = tmp_path / "ad"
+    assert main(["run", str(ramps), "--learned-vtype", "car", "--overlay", str(overlay),
+                 "--duration", "60", "--out", str(out), "--no-progress"]) == 0
+    assert len(reads) == 1  # overlay, corridor and controller share one reading
+    trace = pd.read_parquet(out / "traces.parquet")
+    stretch = trace[(trace["edge"] == "a_b") & trace["position_m"].between(50, 450)]
+    assert set(stretch["lane"]) == {"a_b_0", "a_b_1"}
+    assert (stretch["in_ad"] == (stretch["lane"] == "a_b_1")).all()
+    # glances start only beside the ad's lane (one may outlast a lane change)
+    starts = trace[trace["glancing"] & ~trace.groupby("vehicle")["glancing"].shift(
+        fill_value=False)]
+    assert len(starts) > 5 and (starts["lane"] == "a_b_1").all()

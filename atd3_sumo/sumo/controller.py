@@ -160,7 +160,8 @@ class LearnedDriverController:
         # per-lane cache: lane id -> code; arrays indexed by code
         self._lane_code: dict[str, int] = {}
         self._lane_cols: dict[str, list] = {"lane": [], "edge": [], "start_m": [],
-                                            "length_m": [], "dead_end": [], "internal": []}
+                                            "length_m": [], "dead_end": [], "internal": [],
+                                            "index": []}
         self._lanes: dict[str, np.ndarray] = {}
 
     def _alloc(self, capacity: int) -> None:
@@ -286,9 +287,10 @@ class LearnedDriverController:
         cols["length_m"].append(lanes.getLength(lane))
         cols["dead_end"].append(lane in self.corridor.dead_end_lanes)
         cols["internal"].append(lane.startswith(":"))
+        cols["index"].append(int(lane.rsplit("_", 1)[1]))  # SUMO's lane ids: EDGE_INDEX
         self._lanes = {**{k: np.asarray(cols[k], dtype=object) for k in ("lane", "edge")},
                        **{k: np.asarray(cols[k]) for k in ("start_m", "length_m",
-                                                         "dead_end", "internal")}}
+                                                         "dead_end", "internal", "index")}}
         self._lane_code[lane] = code
         return code
 
@@ -361,7 +363,7 @@ class LearnedDriverController:
             lane_info = {k: a[code] for k, a in self._lanes.items()}
         else:
             lane_info = {"lane": leader, "edge": leader, "start_m": pos, "length_m": pos,
-                         "dead_end": keep[:0], "internal": keep[:0]}
+                         "dead_end": keep[:0], "internal": keep[:0], "index": code}
         to_lane_end = lane_info["length_m"] - pos
         link_leader = self._link_leaders(ids, code, lane_info["internal"], to_lane_end, leader)
         if self._has_signals:
@@ -373,7 +375,7 @@ class LearnedDriverController:
         self.last_lane[slots] = code
         self.last_leader[slots] = leader
         chainage = lane_info["start_m"] + pos
-        glancing = self._glance(slots, chainage, speed)
+        glancing = self._glance(slots, chainage, lane_info["index"], speed)
         # windows: new observation in, oldest out; cleared without a leader; stale while
         # glancing or while the leader is a merging foe (its distance is no bumper gap)
         seen = has_leader & ~glancing & ~link_leader
@@ -386,6 +388,7 @@ class LearnedDriverController:
                 "gap_m": gap, "dv_mps": leader_speed - speed, "leader_speed_mps": leader_speed,
                 "leader": leader, "has_leader": has_leader, "chainage_m": chainage,
                 "glancing": glancing, "edge": lane_info["edge"], "lane": lane_info["lane"],
+                "lane_index": lane_info["index"],
                 "lane_limit_mps": allowed, "dead_end": lane_info["dead_end"],
                 "junction": junction,
                 "zone_limit_mps": zone_speed_limit_mps(self.scenario.zones, chainage)}
@@ -513,14 +516,14 @@ class LearnedDriverController:
             self.window_breaks["lane_changes"] += int(np.count_nonzero(
                 (before != now) & (edges[before] == edges[now])))
 
-    def _glance(self, slots, chainage, speed) -> np.ndarray:
+    def _glance(self, slots, chainage, lane_index, speed) -> np.ndarray:
         """Advance the glance state; draws in ascending id order (reproducible)."""
         left = self.glance_left[slots]
         glancing = left > 0
         self.glance_left[slots[glancing]] -= 1
         if not self.glances.segments:
             return glancing
-        seg = self.glances.segment_index(chainage)
+        seg = self.glances.segment_index(chainage, lane_index)
         for i in np.flatnonzero(~glancing & (seg >= 0)):
             steps = self.glances.start(self.glances.segments[seg[i]], speed[i])
             if steps:
@@ -603,7 +606,8 @@ class LearnedDriverController:
         """This step's columns (see :meth:`step`)."""
         n = len(obs["ids"])
         ready, applied = decision["ready"], decision["applied"]
-        in_ad = (self.glances.segment_index(obs["chainage_m"]) >= 0 if self.glances.segments
+        in_ad = (self.glances.segment_index(obs["chainage_m"], obs["lane_index"]) >= 0
+                 if self.glances.segments
                  else np.zeros(n, bool))
         with np.errstate(invalid="ignore"):
             hard = ready & (applied < -self.decel_mps2[obs["slots"]])

@@ -37,19 +37,23 @@ class GlanceProcess:
         self._glance_steps_left: dict[str, int] = {}
         self.glances_started = 0
 
-    def segment_at(self, x_m: float):
-        """The ad segment containing chainage ``x_m``, or None."""
+    def segment_at(self, x_m: float, lane_index: int):
+        """The ad segment containing chainage ``x_m`` seen from lane ``lane_index``, or
+        None."""
         if math.isnan(x_m):
             return None
-        return next((a for a in self.segments if a.start_m <= x_m < a.end_m), None)
+        return next((a for a in self.segments if a.start_m <= x_m < a.end_m
+                     and a.lane_index in (None, lane_index)), None)
 
-    def segment_index(self, x_m: np.ndarray) -> np.ndarray:
-        """Index of the (first) ad segment containing each chainage, -1 where none."""
+    def segment_index(self, x_m: np.ndarray, lane_index: np.ndarray) -> np.ndarray:
+        """Index of the (first) ad segment containing each chainage and seen from each lane
+        index, -1 where none."""
         x = np.asarray(x_m, dtype=np.float64)
         index = np.full(x.shape, -1)
         for k in range(len(self.segments) - 1, -1, -1):  # the first match wins
             a = self.segments[k]
-            index[(x >= a.start_m) & (x < a.end_m)] = k
+            seen = True if a.lane_index is None else np.asarray(lane_index) == a.lane_index
+            index[(x >= a.start_m) & (x < a.end_m) & seen] = k
         return index
 
     def start(self, segment, speed_mps: float) -> int:
@@ -67,13 +71,14 @@ class GlanceProcess:
         self.glances_started += 1
         return max(math.ceil(duration / self.dt_s), 1)
 
-    def update(self, vehicle: str, x_m: float, speed_mps: float) -> bool:
-        """Advance one step for a vehicle at chainage ``x_m``; True while it is glancing."""
+    def update(self, vehicle: str, x_m: float, lane_index: int, speed_mps: float) -> bool:
+        """Advance one step for a vehicle at chainage ``x_m`` on lane ``lane_index``; True
+        while it is glancing."""
         left = self._glance_steps_left.get(vehicle, 0)
         if left > 0:
             self._glance_steps_left[vehicle] = left - 1
             return True
-        seg = self.segment_at(x_m)
+        seg = self.segment_at(x_m, lane_index)
         steps = 0 if seg is None else self.start(seg, speed_mps)
         if steps:
             self._glance_steps_left[vehicle] = steps - 1

@@ -9,11 +9,27 @@ segments apply to the main line only.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from itertools import pairwise
+from pathlib import Path
 
 from atd3_sumo.sumo.scenario import Scenario, ScenarioError
+
+
+def read_net(path):
+    """A SUMO network read with sumolib (internal lanes too), once per file version: the
+    overlay, the corridor and the controller's set-up share the one reading."""
+    p = Path(path).resolve()
+    return _read_net(str(p), p.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=2)
+def _read_net(path: str, mtime_ns: int):
+    import sumolib
+
+    return sumolib.net.readNet(path, withInternal=True)
 
 
 @dataclass(frozen=True)
@@ -39,9 +55,7 @@ class Corridor:
     @classmethod
     def of(cls, scenario: Scenario) -> Corridor:
         """Measured on the scenario's built network (read with sumolib)."""
-        import sumolib
-
-        net = sumolib.net.readNet(str(scenario.net_path), withInternal=True)
+        net = read_net(scenario.net_path)
         lengths = {e.getID(): e.getLanes()[0].getLength() for e in net.getEdges(True)}
         starts, offset = {}, 0.0
         main = list(scenario.mainline)

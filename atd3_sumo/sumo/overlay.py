@@ -1,6 +1,7 @@
 """An overlay: deceleration zones, advertisement segments and a hotspot laid over a user's
 own SUMO network, positioned as SUMO users position things: an edge (or a lane) and a
-position on it, m from its start.
+position on it, m from its start. An ad segment placed by lane is seen from that lane
+only (its lane index, along the whole stretch); one placed by edge from every lane.
 
     {"corridor": ["in", "merge", "out"],
      "hotspot": {"edge": "merge", "pos_m": 0, "length_m": 250, "kind": "merge"},
@@ -24,7 +25,7 @@ from __future__ import annotations
 from dataclasses import asdict, replace
 from pathlib import Path
 
-from atd3_sumo.sumo.geometry import Corridor, check_chainages
+from atd3_sumo.sumo.geometry import Corridor, check_chainages, read_net
 from atd3_sumo.sumo.scenario import (
     AdSegment,
     DecelerationZone,
@@ -52,8 +53,6 @@ def bare_scenario(name: str, net_path: Path, duration_s: float, description: str
 def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
     """``scenario`` with the overlay's corridor, zones, ad segments and hotspot; raises
     ScenarioError naming the item whose edge, lane or position is off the network."""
-    import sumolib
-
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"overlay {p} does not exist")
@@ -62,7 +61,7 @@ def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
     if unknown:
         raise ScenarioError(f"overlay {p}: unknown keys {sorted(unknown)} (known: "
                             f"{list(OVERLAY_KEYS)})")
-    net = sumolib.net.readNet(str(scenario.net_path), withInternal=True)
+    net = read_net(scenario.net_path)
     # (key, where, item, edge): every item named once, its edge found once
     items = [(key, f"overlay {p}: {key}[{k}]", item)
              for key in ("zones", "ad_segments")
@@ -90,6 +89,8 @@ def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
             raise ScenarioError(f"{w}: pos_m {pos!r} is off edge {edge!r} (length {length:.1f} m)")
         cls, at = _PLACED[key]
         fields = {k: v for k, v in item.items() if k not in ("edge", "lane", "pos_m")}
+        if key == "ad_segments" and "lane" in item:  # beside that lane only
+            fields["lane_index"] = net.getLane(str(item["lane"])).getIndex()
         entry = build_entry(cls, {**fields, at: corridor.edge_start_m[edge] + pos}, w)
         if key == "hotspot":
             placed["hotspot"] = entry
@@ -138,7 +139,10 @@ def overlay_of(scenario: Scenario, corridor: Corridor) -> dict:
         out = []
         for entry in entries:
             d = {k: v for k, v in asdict(entry).items() if k != at}
-            out.append({**place(getattr(entry, at)), **d})
+            where = place(getattr(entry, at))
+            if d.pop("lane_index", None) is not None:
+                where = {"lane": f"{where.pop('edge')}_{entry.lane_index}", **where}
+            out.append({**where, **d})
         return out
 
     h = scenario.hotspot

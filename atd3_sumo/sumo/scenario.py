@@ -83,6 +83,8 @@ class AdSegment:
     """Mean glance duration, s (Beijer 2004)."""
     glance_sd_s: float = 0.41
     """Standard deviation of glance duration, s (Beijer 2004); lognormal distribution."""
+    lane_index: int | None = None
+    """Only drivers on this lane index see it (beside that lane); None: every lane."""
 
     @property
     def end_m(self) -> float:

@@ -69,7 +69,7 @@ class SumoDriverEffects:
                 x = self.corridor.at(v.getRoadID(vid), v.getLanePosition(vid))
             try:
                 self.caps.update(vid, x)
-                glancing = self.glances.update(vid, x, v.getSpeed(vid)) \
+                glancing = self.glances.update(vid, x, v.getLaneIndex(vid), v.getSpeed(vid)) \
                     if vid in present and vid in self._distractible else False
                 if self._aware.get(vid, True) == glancing:
                     v.setParameter(vid, AWARENESS_PARAM,
