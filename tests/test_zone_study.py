@@ -211,6 +211,22 @@ def test_a_failing_run_is_reported_and_the_others_kept(one_worker):
     assert "2 of 4 runs finished (2 failed)" in md and "Failed runs" in md
 
 
+def test_a_study_whose_every_run_failed_still_reports_them(tmp_path):
+    from atd3_sumo.studies.zone_report import summarise, write_report
+
+    highway = load_scenario("highway")
+    runs = pd.DataFrame([{"placement": s.placement, "offset_s": s.offset_s,
+                          "demand_scale": s.demand_scale, "share": s.share, "seed": s.seed,
+                          "status": "failed", "error": "RuntimeError: no SUMO", "key": str(k)}
+                         for k, s in enumerate(grid(SMALL))])
+    write_report(tmp_path, highway, SMALL, study_sites(highway, SMALL), 30.0, runs,
+                 summarise(runs, SMALL.bootstrap, SMALL.thresholds), "p.pt")
+    md = (tmp_path / "summary.md").read_text()
+    assert "0 of 4 runs finished (4 failed)" in md and md.count("RuntimeError: no SUMO") == 4
+    assert "No placement has fewer conflicts" in md
+    assert not (tmp_path / "placement.png").exists()  # nothing to plot
+
+
 def test_cli_rejects_bad_study_input(tmp_path, capsys):
     # 200 s of driving at the zone speed before the merge lies before the road's start
     assert main(["zones", "highway", "--offsets", "200", "--out", str(tmp_path / "a")]) == 2

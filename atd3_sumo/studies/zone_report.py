@@ -113,7 +113,9 @@ def summarise(runs: pd.DataFrame, boot: BootstrapConfig,
 def best_placement(group: pd.DataFrame) -> pd.Series | None:
     """Among placements whose headline difference to no zone is 'better' (its interval
     excludes 0), the one with the fewest conflicts per vehicle-km; None if none is."""
-    better = group[group.get(f"{HEADLINE}_verdict", pd.Series(dtype=str)) == BETTER]
+    if f"{HEADLINE}_verdict" not in group:  # no run finished
+        return None
+    better = group[group[f"{HEADLINE}_verdict"] == BETTER]
     return None if better.empty else better.loc[better[HEADLINE].idxmin()]
 
 
@@ -189,7 +191,7 @@ def markdown(scenario, cfg, sites, duration_s: float, runs: pd.DataFrame,
         f"**Trust.** {len(ok)} of {len(runs)} runs finished ({len(failed)} failed); seeds "
         f"{_seed_text(cfg.seeds)}; {duration_s:g} s per run, of which the first "
         f"{cfg.warmup_s:g} s are dropped as warm-up ({duration_s - cfg.warmup_s:g} s measured "
-        f"per run); {ok['veh_km'].sum():.0f} veh-km measured in all.", "",
+        f"per run); {summary['veh_km'].sum():.0f} veh-km measured in all.", "",
         f"Conflicts: SUMO's SSM device on every vehicle, de-duplicated (one per vehicle pair "
         f"and episode), counted where they begin after the warm-up: TTC < {th.ttc_s:g} s, "
         f"DRAC > {th.drac_mps2:g} m/s², PET < {th.pet_s:g} s ('conflicts' = any of them), "
