@@ -145,11 +145,14 @@ def _control_share(summary: dict) -> float:
 def test_signal_rule_by_hand():
     # 10 m/s: 10²/(2·4.5) = 11.1 m at decel, 100/18 = 5.6 m at emergencyDecel 9
     assert brake_gap_m(10.0, 4.5) == pytest.approx(100 / 9)
-    state = np.array(list("ryyGuYr"))
-    dist = np.array([6.0, 12.0, 11.0, 1.0, 6.0, 30.0, 5.0])
-    stop = stops_at_signal(state, dist, np.full(7, 10.0), np.full(7, 4.5), np.full(7, 9.0))
-    # red: stops while it can at 9 m/s²; yellow only where 4.5 m/s² suffices; green never
-    assert stop.tolist() == [True, True, False, False, True, True, False]
+    state = np.array(list("ryyGuYry"))
+    dist = np.array([6.0, 12.0, 11.0, 1.0, 6.0, 30.0, 5.0, 6.0])
+    stopping = np.array([False] * 7 + [True])
+    stop = stops_at_signal(state, dist, np.full(8, 10.0), np.full(8, 4.5), np.full(8, 9.0),
+                           stopping)
+    # red: stops while it can at 9 m/s²; yellow only where 4.5 m/s² suffices, unless the
+    # driver has begun to stop for it (then while 9 m/s² suffices); green never
+    assert stop.tolist() == [True, True, False, False, True, True, False, True]
     assert yield_reach_m(10.0, 4.5, 2.0, 5.0) == pytest.approx(100 / 9 + 20 + 5)
 
 

@@ -177,6 +177,7 @@ class LearnedDriverController:
             "yielding": np.zeros(capacity, bool),
             "max_speed_mps": np.zeros(capacity),
             "last_leader": np.full(capacity, "", dtype=object),
+            "stopping_for": np.full(capacity, "", dtype=object),
             "learned_mode": np.zeros(capacity, bool),
             "own_speed_mode": np.full(capacity, SUMO_SPEED_MODE, np.int64),
             "glance_left": np.zeros(capacity, np.int64),
@@ -218,6 +219,7 @@ class LearnedDriverController:
         self.glance_left[s] = 0
         self.last_lane[s] = -1
         self.last_leader[s] = ""
+        self.stopping_for[s] = ""
         bisect.insort(self._ids, vehicle)
         self._order = None
 
@@ -453,6 +455,7 @@ class LearnedDriverController:
 
         n = len(ids)
         tl_id = np.full(n, "", dtype=object)
+        tl_link = np.full(n, "", dtype=object)
         tl_state = np.full(n, "", dtype="<U1")
         tl_dist = np.full(n, np.inf)
         accel = self.accel_mps2[slots]
@@ -466,9 +469,12 @@ class LearnedDriverController:
                                          who))
             if first is not None:
                 tl_id[i], tl_dist[i], tl_state[i] = first[0], first[2], first[3]
+                tl_link[i] = f"{first[0]} {first[1]}"
         stop = stops_at_signal(tl_state, tl_dist, speed, self.decel_mps2[slots],
-                               self.emergency_decel_mps2[slots])
+                               self.emergency_decel_mps2[slots],
+                               (tl_link != "") & (self.stopping_for[slots] == tl_link))
         stop &= tl_dist <= self.config.lookahead_m
+        self.stopping_for[slots] = np.where(stop, tl_link, "")
         stop &= ~(tl_dist >= gap)  # a real leader nearer than the line stays the leader
         leader[stop] = [STOP_LINE_PREFIX + x for x in tl_id[stop]]
         gap[stop] = tl_dist[stop]

@@ -9,7 +9,10 @@ controller makes those checks itself, with what TraCI documents:
   a red (``r``) or red-yellow (``u``) link is a standing leader at the stop line, as long as
   the driver can still stop at its vType's emergencyDecel; a yellow (``y``/``Y``) one is, if
   it can stop at its vType's ``decel`` (SUMO's own yellow rule: brake if braking is
-  comfortable, else pass). The learned driver keeps control and sees the stop line as the
+  comfortable, else pass). A driver that has begun to stop for a link keeps stopping for it
+  until it turns green (while stopping is possible at all): otherwise a driver could creep
+  on towards a yellow line until stopping is no longer comfortable, and then pass it on the
+  red that follows. The learned driver keeps control and sees the stop line as the
   standing tail of a queue (NGSIM's drivers saw many); the safe-speed fail-safe guarantees
   the stop;
 - **right of way** (``vehicle.getNextLinks``: per upcoming link, whether it has priority):
@@ -48,16 +51,19 @@ def brake_gap_m(speed_mps, decel_mps2):
     return v * v / (2.0 * np.asarray(decel_mps2, dtype=np.float64))
 
 
-def stops_at_signal(state, dist_m, speed_mps, decel_mps2, emergency_decel_mps2) -> np.ndarray:
+def stops_at_signal(state, dist_m, speed_mps, decel_mps2, emergency_decel_mps2,
+                    stopping=False) -> np.ndarray:
     """Whether a driver treats its next signal's stop line as a standing leader (arrays
     over drivers; ``state`` one character each): red or red-yellow while it can still stop
-    at ``emergency_decel_mps2``, yellow while it can stop at ``decel_mps2``."""
+    at ``emergency_decel_mps2``, yellow while it can stop at ``decel_mps2``, or, for a
+    driver already ``stopping`` for this link, at ``emergency_decel_mps2``."""
     state = np.asarray(state, dtype="<U1")
     dist = np.asarray(dist_m, dtype=np.float64)
     red = np.isin(state, sorted(RED_STATES))
     yellow = np.isin(state, sorted(YELLOW_STATES))
-    return (red & (brake_gap_m(speed_mps, emergency_decel_mps2) <= dist)) | \
-        (yellow & (brake_gap_m(speed_mps, decel_mps2) <= dist))
+    possible = brake_gap_m(speed_mps, emergency_decel_mps2) <= dist
+    comfortable = brake_gap_m(speed_mps, decel_mps2) <= dist
+    return ((red | (yellow & np.asarray(stopping))) & possible) | (yellow & comfortable)
 
 
 def yield_reach_m(speed_mps, decel_mps2, lead_s: float, margin_m: float):
