@@ -294,17 +294,32 @@ def test_attention_colours():
 
 
 def test_gui_command_and_its_errors(monkeypatch, tmp_path):
-    from atd3_sumo.sumo.gui import gui_command
+    import socket
 
+    from atd3_sumo.sumo.gui import GuiError, gui_command
+
+    # a display that answers: an X server's socket, made here
+    x11 = tmp_path / "X11"
+    x11.mkdir()
+    server = socket.socket(socket.AF_UNIX)
+    server.bind(str(x11 / "X0"))
+    server.listen(1)
+    monkeypatch.setattr("atd3_sumo.sumo.gui.X11_SOCKETS", str(x11 / "X{}"))
     monkeypatch.setenv("DISPLAY", ":0")
     cmd = gui_command(["sumo", "-c", "x.sumocfg", "--seed", "1"])
+    server.close()
     assert Path(cmd[0]).name == "sumo-gui" and Path(cmd[0]).is_file()
     assert cmd[1:5] == ["-c", "x.sumocfg", "--seed", "1"]
     assert cmd[5:] == ["--start", "true", "--quit-on-end", "true"]
-    monkeypatch.delenv("DISPLAY")
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    with pytest.raises(RuntimeError, match="needs a display"):
-        gui_command(["sumo"])
+    for display, said in (("", "neither DISPLAY"), (":97", "does not answer")):
+        monkeypatch.setenv("DISPLAY", display)
+        with pytest.raises(GuiError, match=said):
+            gui_command(["sumo"])
+    # a usage error, told at once: exit code 2, nothing written
+    out = tmp_path / "g"
+    assert main(["run", "ring", "--gui", "--duration", "5", "--out", str(out)]) == 2
+    assert not out.exists()
 
 
 @pytest.mark.sumo

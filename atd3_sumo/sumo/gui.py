@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 import os
+import socket
+from pathlib import Path
 
 import numpy as np
 
@@ -31,11 +33,49 @@ def attention_colours(entropy_nats, history_steps: int) -> list[tuple[int, int, 
     return [tuple(int(c) for c in row) for row in rgba.astype(np.int64)]
 
 
+X11_SOCKETS = "/tmp/.X11-unix/X{}"
+"""Where a local X server's display N listens."""
+
+
+class GuiError(ValueError):
+    """sumo-gui cannot be shown here (a usage error: exit code 2)."""
+
+
+def display_answers(timeout_s: float = 2.0) -> str | None:
+    """Why the display in the environment cannot be used (None: it answers): no display
+    set, or an X display / Wayland socket that does not accept a connection within
+    ``timeout_s``."""
+    wayland = os.environ.get("WAYLAND_DISPLAY")
+    if wayland:
+        sock = Path(wayland) if os.path.isabs(wayland) else \
+            Path(os.environ.get("XDG_RUNTIME_DIR", "/run/user")) / wayland
+        return None if sock.exists() else f"the Wayland socket {sock} does not exist"
+    display = os.environ.get("DISPLAY")
+    if not display:
+        return "neither DISPLAY nor WAYLAND_DISPLAY is set"
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return f"DISPLAY={display!r} is not of the form [host]:N"
+    if host in ("", "unix") or host.startswith("/"):
+        family, address = socket.AF_UNIX, X11_SOCKETS.format(number)
+    else:
+        family, address = socket.AF_INET, (host, 6000 + int(number))
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.settimeout(timeout_s)
+            s.connect(address)
+    except OSError as exc:
+        return f"the display {display} does not answer ({exc.strerror or exc})"
+    return None
+
+
 def sumo_gui_binary() -> str:
-    """Path of the sumo-gui binary; a clear error without a display or without the binary."""
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise RuntimeError("--gui needs a display (neither DISPLAY nor WAYLAND_DISPLAY is "
-                           "set): run on a desktop, or over `ssh -X`, or drop --gui")
+    """Path of the sumo-gui binary; a GuiError, at once, without a display that answers."""
+    why = display_answers()
+    if why is not None:
+        raise GuiError(f"--gui needs a display, and {why}: run on a desktop, or over "
+                       "`ssh -X`, or drop --gui")
     return sumo_binary("sumo-gui")
 
 

@@ -375,7 +375,7 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
     seed = cfg.seed
     completed = 0
     with one_torch_thread():
-        _start(sumo, command, staging)
+        _start(sumo, command, staging, launch.gui)
         wall0 = time.perf_counter()
         try:
             if seed is None:
@@ -483,17 +483,26 @@ def _run_config_in_force(cfg: RunConfig, launch: Launch) -> dict:
     return out
 
 
-def _start(sumo, command: list, staging: Path) -> None:
+GUI_CONNECT_RETRIES = 10
+"""Seconds (one try each) TraCI waits for sumo-gui to accept its connection."""
+
+
+def _start(sumo, command: list, staging: Path, gui: bool = False) -> None:
     """Start SUMO; a configuration that does not load raises ValueError with SUMO's own
-    message (which libsumo prints on the process's stderr before its logs are open)."""
+    message (which libsumo prints on the process's stderr before its logs are open; its
+    last lines are kept)."""
     said = staging / "sumo_start.err"
     try:
         with _stderr_to(said):
-            sumo.start(command)
+            if gui:
+                sumo.start(command, numRetries=GUI_CONNECT_RETRIES)
+            else:
+                sumo.start(command)
     except (sumo.TraCIException, sumo.FatalTraCIError) as exc:
         log = staging / SUMO_LOG
         text = "\n".join(p.read_text(errors="replace").strip() for p in (said, log)
                          if p.is_file()).strip()
+        text = "\n".join(text.splitlines()[-8:])[-1500:]
         raise ValueError(f"SUMO could not load the simulation: {text or exc}") from exc
     finally:
         if said.is_file():
