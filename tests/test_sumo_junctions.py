@@ -267,6 +267,10 @@ def test_merging_lanes_every_driver_learned(nets, tmp_path):
     assert handed["right_of_way"] > 0 and handed["junction_foe"] > 0
     # SUMO's link leaders (a foe on the other merging lane) are never fed to the policy
     assert _fcd_chord_check(tmp_path / "m", trace) > 10_000
+    # fcd.parquet: a row per vehicle and step, each with its edge
+    fcd = pd.read_parquet(tmp_path / "m" / "fcd.parquet")
+    assert fcd["vehicle_id"].notna().all()
+    assert (fcd["vehicle_edge"] == fcd["vehicle_lane"].str.rsplit("_", n=1).str[0]).all()
     assert _control_share(summary) >= 0.5
 
 
@@ -296,6 +300,9 @@ def test_arrivals_anywhere_are_no_faults_and_removals_after_collisions_are(nets,
     assert summary["faults"]["removed_vehicles"] == 0
     # many arrived along the road, not at its end
     assert (ends["position_m"] < 400).sum() > 5 and summary["vehicles"] > 15
+    # the last ones have left before the end: SUMO's rows for empty steps are not kept
+    fcd = pd.read_parquet(tmp_path / "a" / "fcd.parquet")
+    assert fcd["vehicle_id"].notna().all() and fcd["timestep_time"].max() < 119.0
 
 
 @pytest.mark.sumo
