@@ -16,14 +16,18 @@ Measured, each in its own fresh process (so its peak RSS is its own):
   (runs use one: two change the actor's float results in the last bits at some N, so a run
   would no longer repeat exactly);
 - ``floor`` = sumo + the faster inference; ``ratio`` = learned / floor;
-- ``flow``: a Flow-style loop (socket TraCI, per-vehicle getters, one actor call per
-  vehicle, B = 1, no outputs) at N <= 500, over fewer steps (it is slow).
+- ``flow_kernel``: the loop Flow's TraCI kernel runs (socket TraCI to the ``sumo`` binary,
+  every vehicle subscribed at departure to speed, lane, lane position and leader, one
+  subscription read per step, ONE batched ``Policy.act``, ``setAcceleration`` per vehicle)
+  with the learned run's outputs (see :func:`measure_flow_kernel` for what it leaves out),
+  over the same steps, per trace row; its trace and FCD row counts are checked equal to
+  the learned run's.
 
 Every measurement is taken ``--repeat`` times (default 3), the rounds interleaved, and each
-figure is the median; the ratio of every round is printed too, so the noise shows.
+figure is the median; the ratios of every round are printed too, so the noise shows.
 Not a test: timings depend on the machine; compare the ratios of one run.
 
-    .venv/bin/python benchmarks/sumo_speed.py --counts 100 500 1000 --json speed.json
+    .venv/bin/python benchmarks/sumo_speed.py --counts 100 500 1000 --repeat 3 --json speed.json
 """
 
 from __future__ import annotations
@@ -154,46 +158,186 @@ def measure_inference(n: int, policy_path: str, seconds: float = 1.0) -> dict:
             "two_threads_max_difference_mps2": float(np.abs(accel[2] - accel[1]).max())}
 
 
-def measure_flow(n: int, steps: int, tmp: str, policy_path: str) -> dict:
-    """A Flow-style control loop: socket TraCI, per-vehicle getters and commands, one actor
-    call per vehicle (B = 1), no outputs."""
+def measure_flow_kernel(n: int, duration_s: float, tmp: str, policy_path: str) -> dict:
+    """The control loop Flow's TraCI kernel runs (flow/core/kernel/vehicle/traci.py), with
+    the learned run's actor and outputs: socket TraCI to the ``sumo`` binary started with
+    the runner's command line (FCD, SSM device, collision output, log); every vehicle
+    subscribed once at departure to speed, lane, lane position and its leader (within the
+    controller's lookahead); per step one read of the simulation's subscription (departed,
+    arrived), one ``getCollisions``, one ``getAllSubscriptionResults``; windows built by
+    ``make_observation`` in one (slots, T, 3) array, ONE ``Policy.act`` on every ready
+    window (one torch thread, as in the runs), ``setAcceleration`` under speed mode 32 per
+    vehicle; traces.parquet (the runner's schema, attention included), fcd.parquet,
+    ssm_conflicts.csv, collisions.csv and learned_vehicles.csv written as the runner
+    writes them. What it leaves out: the controller's fail-safes, envelope test,
+    right-of-way, zone and glance logic, the run tally and summary.json. µs per
+    vehicle-step = (the step loop + outputs finished) / trace rows, as for ``learned``."""
+    import pandas as pd
+    import torch
     import traci
+    import traci.constants as tc
 
-    from atd3_sumo.observation import make_observation
+    from atd3_sumo.evaluation.attention import attention_entropy
+    from atd3_sumo.observation import N_FEATURES, make_observation
     from atd3_sumo.policy_file import load_policy
+    from atd3_sumo.sumo.controller import LEARNED_SPEED_MODE, SUMO_SPEED_MODE, ControllerConfig
     from atd3_sumo.sumo.geometry import Corridor
+    from atd3_sumo.sumo.learned_drivers import LEARNED_VEHICLE_COLUMNS
+    from atd3_sumo.sumo.outputs import (
+        COLLISION_COLUMNS,
+        CsvToParquet,
+        TraceWriter,
+        collision_record,
+        fcd_rows,
+        fcd_schema,
+        read_ssm_conflicts,
+    )
+    from atd3_sumo.sumo.runner import DT_S, FCD_CSV, RunConfig, sumo_command
     from atd3_sumo.sumo.scenario import write_demand
+    from atd3_sumo.sumo.zones import in_zone
 
+    torch.set_num_threads(1)
     policy = load_policy(policy_path)
+    T, look = policy.history_steps, ControllerConfig().lookahead_m
     scenario = build_ring(n, Path(tmp) / f"net{n}")
-    demand = write_demand(scenario, 1.0, Path(tmp) / f"flow{n}.rou.xml", steps * 0.1 + 1,
-                          Corridor.of(scenario).edge_length_m)
-    traci.start([sumo_binary("sumo"), "--net-file", str(scenario.net_path), "--route-files",
-                 str(demand), "--step-length", "0.1", "--step-method.ballistic", "true",
-                 "--seed", "0", "--no-step-log", "true"])
-    windows: dict[str, list] = {}
-    vehicle_steps, t0 = 0, time.perf_counter()
+    corridor = Corridor.of(scenario)
+    staging = Path(tmp) / f"flow{n}"
+    staging.mkdir()
+    cfg = RunConfig(seed=0)
+    demand = write_demand(scenario, 1.0, staging / "demand.rou.xml", duration_s,
+                          corridor.edge_length_m)
+    command = sumo_command(scenario, demand, staging, cfg, duration_s)
+    fcd = CsvToParquet(staging / FCD_CSV, staging / "fcd.parquet", fcd_schema(),
+                       transform=fcd_rows)
+    writer = TraceWriter(staging / "traces", T)
+    traci.start([sumo_binary("sumo"), *command[1:]])
+    t0 = time.perf_counter()
+    cap = 64
+    window = np.zeros((cap, T, N_FEATURES), np.float32)
+    filled, min_gap = np.zeros(cap, np.int64), np.zeros(cap)
+    learned_mode = np.zeros(cap, bool)
+    slot: dict[str, int] = {}
+    free = list(range(cap - 1, -1, -1))
+    order = None  # (ids ascending, their slots), rebuilt when vehicles come or go
+    lane_edge: dict[str, str] = {}
+    collisions, learned = [], []
+    speed_key, lane_key, pos_key, leader_key = (tc.VAR_SPEED, tc.VAR_LANE_ID,
+                                                tc.VAR_LANEPOSITION, tc.VAR_LEADER)
+    v = traci.vehicle
+    traci.simulation.subscribe([tc.VAR_DEPARTED_VEHICLES_IDS, tc.VAR_ARRIVED_VEHICLES_IDS])
     try:
-        for _ in range(steps):
+        for k in range(round(duration_s / DT_S)):
             traci.simulationStep()
-            for vid in traci.vehicle.getIDList():
-                speed = traci.vehicle.getSpeed(vid)
-                lead = traci.vehicle.getLeader(vid, 120.0)
-                vehicle_steps += 1
-                if not lead:
+            t = round(k * DT_S, 6)  # the state just reached (FCD's label)
+            sim = traci.simulation.getSubscriptionResults()
+            for vid in sim[tc.VAR_ARRIVED_VEHICLES_IDS]:
+                if vid in slot:
+                    free.append(slot.pop(vid))
+                    order = None
+            for vid in sim[tc.VAR_DEPARTED_VEHICLES_IDS]:
+                v.subscribe(vid, [speed_key, lane_key, pos_key])
+                v.subscribeLeader(vid, look)
+                if not free:
+                    grow = cap
+                    window, filled, min_gap, learned_mode = (
+                        np.concatenate([a, np.zeros((grow, *a.shape[1:]), a.dtype)])
+                        for a in (window, filled, min_gap, learned_mode))
+                    free, cap = list(range(2 * cap - 1, cap - 1, -1)), 2 * cap
+                s = slot[vid] = free.pop()
+                filled[s], min_gap[s], learned_mode[s] = 0, v.getMinGap(vid), False
+                learned.append((vid, v.getTypeID(vid), "vtype", t))
+                order = None
+            collisions += [collision_record(c, t) for c in traci.simulation.getCollisions()]
+            if order is None:
+                ids = sorted(slot)
+                order = (np.asarray(ids, dtype=object),
+                         np.fromiter((slot[i] for i in ids), np.int64, len(ids)))
+            ids, slots = order
+            res = v.getAllSubscriptionResults()
+            m = len(ids)
+            speed, pos = np.empty(m), np.empty(m)
+            dist, leader_speed = np.full(m, np.nan), np.full(m, np.nan)
+            lane, leader = np.empty(m, dtype=object), np.full(m, "", dtype=object)
+            on_road = np.ones(m, bool)
+            for i, vid in enumerate(ids):
+                r = res[vid]
+                lane[i] = r[lane_key]
+                if not lane[i]:  # teleporting: no row, as in the learned run
+                    on_road[i] = False
                     continue
-                gap = lead[1] + traci.vehicle.getMinGap(vid)
-                w = windows.setdefault(vid, [])
-                w.append(make_observation(speed, traci.vehicle.getSpeed(lead[0]), gap))
-                del w[:-policy.history_steps]
-                if len(w) == policy.history_steps:
-                    a = float(policy.act(np.stack(w)[None]).accel_mps2[0])
-                    traci.vehicle.setSpeedMode(vid, 32)
-                    traci.vehicle.setAcceleration(vid, a, 0.1)
+                speed[i], pos[i] = r[speed_key], r[pos_key]
+                lead = r.get(leader_key)
+                if lead and lead[0] in res:
+                    leader[i], dist[i] = lead
+                    leader_speed[i] = res[lead[0]][speed_key]
+            if not on_road.all():
+                ids, slots, speed, pos, dist, leader_speed, lane, leader = (
+                    a[on_road] for a in (ids, slots, speed, pos, dist, leader_speed, lane,
+                                         leader))
+            gap = dist + min_gap[slots]
+            has_leader = gap <= look
+            gap[~has_leader] = leader_speed[~has_leader] = np.nan
+            leader[~has_leader] = ""
+            seen = slots[has_leader]
+            window[seen, :-1] = window[seen, 1:]
+            window[seen, -1] = make_observation(speed[has_leader], leader_speed[has_leader],
+                                                gap[has_leader])
+            filled[seen] = np.minimum(filled[seen] + 1, T)
+            filled[slots[~has_leader]] = 0
+            ready = has_leader & (filled[slots] >= T)
+            accel = np.full(len(ids), np.nan)
+            beta = np.full((len(ids), T), np.nan)
+            if ready.any():
+                out = policy.act(window[slots[ready]])
+                accel[ready] = out.accel_mps2
+                if out.attention is not None:
+                    beta[ready] = out.attention
+            for vid, s in zip(ids[ready & ~learned_mode[slots]].tolist(),
+                              slots[ready & ~learned_mode[slots]].tolist(), strict=True):
+                v.setSpeedMode(vid, LEARNED_SPEED_MODE)
+                learned_mode[s] = True
+            for vid, s in zip(ids[~ready & learned_mode[slots]].tolist(),
+                              slots[~ready & learned_mode[slots]].tolist(), strict=True):
+                v.setSpeedMode(vid, SUMO_SPEED_MODE)
+                learned_mode[s] = False
+            for vid, a in zip(ids[ready].tolist(), accel[ready].tolist(), strict=True):
+                v.setAcceleration(vid, a, DT_S)
+            for x in lane:
+                if x not in lane_edge:
+                    lane_edge[x] = traci.lane.getEdgeID(x)
+            edge = np.asarray([lane_edge[x] for x in lane], dtype=object)
+            chainage = np.asarray([corridor.edge_start_m.get(e, np.nan) for e in edge]) + pos
+            writer.append({
+                "vehicle": ids, "time_s": np.full(len(ids), t), "edge": edge, "lane": lane,
+                "position_m": pos, "chainage_m": chainage, "speed_mps": speed, "gap_m": gap,
+                "dv_mps": leader_speed - speed, "leader": leader,
+                "in_zone": in_zone(scenario.zones, chainage),
+                "in_ad": np.zeros(len(ids), bool), "glancing": np.zeros(len(ids), bool),
+                "control": np.where(ready, "learned", "sumo"), "accel_cmd_mps2": accel,
+                "accel_applied_mps2": accel, "beta": beta,
+                "attention_entropy": attention_entropy(beta),
+                "reason": np.where(~has_leader, "no_leader", np.where(ready, "", "warmup"))})
+            if (k + 1) % cfg.block_steps == 0:
+                fcd.pump()
         wall = time.perf_counter() - t0
+        finalize0 = time.perf_counter()
+        writer.close()
     finally:
         traci.close()
-    return {"us_per_vehicle_step": 1e6 * wall / vehicle_steps, "vehicle_steps": vehicle_steps}
+    fcd.pump(final=True)
+    (staging / FCD_CSV).unlink(missing_ok=True)
+    read_ssm_conflicts(staging / "ssm.xml").to_csv(staging / "ssm_conflicts.csv", index=False)
+    pd.DataFrame(collisions, columns=list(COLLISION_COLUMNS)).to_csv(
+        staging / "collisions.csv", index=False)
+    pd.DataFrame(learned, columns=list(LEARNED_VEHICLE_COLUMNS)).to_csv(
+        staging / "learned_vehicles.csv", index=False)
+    finalize = time.perf_counter() - finalize0
+    import pyarrow.parquet as pq
+
+    rows = pq.ParquetFile(writer.path).metadata.num_rows
+    return {"us_per_vehicle_step": 1e6 * (wall + finalize) / rows, "rows": rows,
+            "fcd_rows": pq.ParquetFile(staging / "fcd.parquet").metadata.num_rows,
+            "finalize_s": finalize}
 
 
 def _in_fresh_process(fn, *args):
@@ -219,11 +363,15 @@ def measure(n: int, args) -> dict:
                                                        tmp, policy))
             rounds["plain"].append(_in_fresh_process(measure_sumo, n, args.duration, tmp))
             rounds["infer"].append(_in_fresh_process(measure_inference, n, policy))
-            if n <= args.flow_max:
-                rounds["flow"].append(_in_fresh_process(measure_flow, n, args.flow_steps, tmp,
-                                                        policy))
-    learned, runner0, plain = (_median_run(rounds[k]) for k in ("learned", "runner0", "plain"))
-    flow = _median_run(rounds["flow"]) if rounds["flow"] else None
+            rounds["flow"].append(_in_fresh_process(measure_flow_kernel, n, args.duration,
+                                                    tmp, policy))
+        learned, flow = rounds["learned"][-1], rounds["flow"][-1]
+        if (flow["rows"], flow["fcd_rows"]) != (learned["rows"], learned["fcd_rows"]):
+            raise SystemExit(f"N = {n}: the Flow kernel loop wrote {flow['rows']} trace and "
+                             f"{flow['fcd_rows']} FCD rows, the learned run {learned['rows']} "
+                             f"and {learned['fcd_rows']}")
+    learned, runner0, plain, flow = (_median_run(rounds[k])
+                                     for k in ("learned", "runner0", "plain", "flow"))
     infer = {k: float(np.median([r["us_per_vehicle"][k] for r in rounds["infer"]]))
              for k in rounds["infer"][0]["us_per_vehicle"]}
     best_infer = min(infer.values())
@@ -237,22 +385,20 @@ def measure(n: int, args) -> dict:
             "two_threads_max_difference_mps2": max(
                 r["two_threads_max_difference_mps2"] for r in rounds["infer"]),
             "floor_us": floor, "ratio_to_floor": learned["us_per_vehicle_step"] / floor,
-            "flow_us": None if flow is None else flow["us_per_vehicle_step"],
-            "flow_over_learned": (None if flow is None
-                                  else flow["us_per_vehicle_step"]
-                                  / learned["us_per_vehicle_step"]),
+            "flow_kernel_us": flow["us_per_vehicle_step"],
+            "flow_kernel_over_learned": flow["us_per_vehicle_step"]
+            / learned["us_per_vehicle_step"],
             "ratio_to_floor_rounds": [
                 r["us_per_vehicle_step"] / (p["us_per_vehicle_step"]
                                             + min(i["us_per_vehicle"].values()))
                 for r, p, i in zip(rounds["learned"], rounds["plain"], rounds["infer"],
                                    strict=True)],
+            "flow_kernel_over_learned_rounds": [
+                f["us_per_vehicle_step"] / r["us_per_vehicle_step"]
+                for f, r in zip(rounds["flow"], rounds["learned"], strict=True)],
             "peak_rss_mb": {"learned": learned["peak_rss_mb"],
                             "runner_share0": runner0["peak_rss_mb"],
                             "sumo": plain["peak_rss_mb"]}}
-
-
-def _fmt(x, spec=".1f"):
-    return "-" if x is None else format(x, spec)
 
 
 def main() -> None:
@@ -261,8 +407,6 @@ def main() -> None:
                     "shipped one; inference cost does not depend on the weights)")
     ap.add_argument("--counts", type=int, nargs="+", default=[100, 500, 1000])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated s per run")
-    ap.add_argument("--flow-steps", type=int, default=50, help="steps of the Flow-style loop")
-    ap.add_argument("--flow-max", type=int, default=500, help="largest N for the Flow loop")
     ap.add_argument("--repeat", type=int, default=3, help="rounds of every measurement; "
                     "each figure is the median (default %(default)s)")
     ap.add_argument("--json", type=Path, help="also write the results here")
@@ -271,9 +415,10 @@ def main() -> None:
         ap.error("--repeat must be at least 1")
     rows = []
     print("| N (inserted) | learned µs/veh-step | runner share 0 | plain sumo | inference "
-          "1 / 2 threads | floor | learned / floor | Flow loop | Flow / learned | "
-          "peak RSS learned MB | learned / floor, each round |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "1 / 2 threads | floor | learned / floor | Flow kernel loop | Flow kernel / learned | "
+          "peak RSS learned MB | learned / floor, each round | Flow kernel / learned, "
+          "each round |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in args.counts:
         r = measure(n, args)
         if r["inserted"] != n or r["learned_at_once"] != n:
@@ -284,15 +429,17 @@ def main() -> None:
         print(f"| {n} ({r['inserted']}) | {r['learned_us']:.1f} | {r['runner_share0_us']:.1f} "
               f"| {r['sumo_us']:.1f} | {inf['threads_1_us_per_vehicle']:.1f} / "
               f"{inf['threads_2_us_per_vehicle']:.1f} | {r['floor_us']:.1f} | "
-              f"{r['ratio_to_floor']:.2f} | {_fmt(r['flow_us'])} | "
-              f"{_fmt(r['flow_over_learned'])} | {r['peak_rss_mb']['learned']:.0f} | "
-              f"{', '.join(f'{x:.2f}' for x in r['ratio_to_floor_rounds'])} |", flush=True)
+              f"{r['ratio_to_floor']:.2f} | {r['flow_kernel_us']:.1f} | "
+              f"{r['flow_kernel_over_learned']:.2f} | {r['peak_rss_mb']['learned']:.0f} | "
+              f"{', '.join(f'{x:.2f}' for x in r['ratio_to_floor_rounds'])} | "
+              f"{', '.join(f'{x:.2f}' for x in r['flow_kernel_over_learned_rounds'])} |",
+              flush=True)
     print("two intra-op threads against one, largest difference in the accelerations: "
           + ", ".join(f"N = {r['n']}: {r['two_threads_max_difference_mps2']:.2g} m/s²"
                       for r in rows))
     if args.json:
         args.json.write_text(json.dumps({"duration_s": args.duration, "repeat": args.repeat,
-                                         "flow_steps": args.flow_steps, "rows": rows},
+                                         "rows": rows},
                                         indent=2) + "\n")
 
 
