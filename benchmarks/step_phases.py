@@ -23,7 +23,11 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from sumo_speed import SHIPPED, build_ring, measure_run  # the sibling script (benchmarks/ is on sys.path)
+from sumo_speed import (  # the sibling script (benchmarks/ is on sys.path)
+    SHIPPED,
+    build_ring,
+    measure_run,
+)
 
 PHASES = {
     "SUMO's step (FCD, SSM)": ("libsumo", "simulationStep"),
@@ -35,9 +39,9 @@ PHASES = {
                               "_readiness"),
     "controller: command": ("atd3_sumo.sumo.controller:LearnedDriverController", "_command"),
     "controller: record": ("atd3_sumo.sumo.controller:LearnedDriverController", "_record"),
-    "run tally": ("atd3_sumo.sumo.outputs:RunTally", "add"),
-    "trace writer": ("atd3_sumo.sumo.outputs:TraceWriter", "append"),
-    "FCD conversion": ("atd3_sumo.sumo.outputs:CsvToParquet", "pump"),
+    "run tally": ("atd3_sumo.sumo.run_tally:RunTally", "add"),
+    "trace writer": ("atd3_sumo.sumo.traces:TraceWriter", "append"),
+    "FCD conversion": ("atd3_sumo.sumo.tables:CsvToParquet", "pump"),
 }
 
 

@@ -181,19 +181,15 @@ def measure_flow_kernel(n: int, duration_s: float, tmp: str, policy_path: str) -
     from atd3_sumo.observation import N_FEATURES, make_observation
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.sumo.controller import LEARNED_SPEED_MODE, SUMO_SPEED_MODE, ControllerConfig
+    from atd3_sumo.sumo.fcd import fcd_rows, fcd_schema
     from atd3_sumo.sumo.geometry import Corridor
     from atd3_sumo.sumo.learned_drivers import LEARNED_VEHICLE_COLUMNS
-    from atd3_sumo.sumo.outputs import (
-        COLLISION_COLUMNS,
-        CsvToParquet,
-        TraceWriter,
-        collision_record,
-        fcd_rows,
-        fcd_schema,
-        read_ssm_conflicts,
-    )
     from atd3_sumo.sumo.runner import DT_S, FCD_CSV, RunConfig, sumo_command
+    from atd3_sumo.sumo.safety_events import COLLISION_COLUMNS, collision_record
     from atd3_sumo.sumo.scenario import write_demand
+    from atd3_sumo.sumo.ssm import read_ssm_conflicts
+    from atd3_sumo.sumo.tables import CsvToParquet
+    from atd3_sumo.sumo.traces import TraceWriter
     from atd3_sumo.sumo.zones import in_zone
 
     torch.set_num_threads(1)

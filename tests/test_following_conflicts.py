@@ -46,6 +46,7 @@ def road(tmp_path_factory) -> Path:
     <input><net-file value="road.net.xml"/><route-files value="road.rou.xml"/></input>
     <time><begin value="0"/><end value="40"/><step-length value="0.1"/></time>
     <processing><collision.mingap-factor value="0"/></processing>
+    <output><precision value="6"/></output>
 </configuration>""")
     return cfg
 

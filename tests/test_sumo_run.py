@@ -11,9 +11,9 @@ import pytest
 from atd3_sumo.cli import main
 from atd3_sumo.evaluation.envelope_share import envelope_share, read_trace
 from atd3_sumo.sumo.controller import ControllerConfig
-from atd3_sumo.sumo.outputs import trace_columns
 from atd3_sumo.sumo.runner import RunConfig, run_scenario
 from atd3_sumo.sumo.scenario import load_scenario
+from atd3_sumo.sumo.traces import trace_columns
 
 pytestmark = pytest.mark.sumo
 
@@ -96,7 +96,7 @@ def test_trace_schema_and_no_vehicle_dropped(highway_run):
 
 def summary_counts_match(out, trace) -> bool:
     """The streamed summary counts equal those recounted from the trace on disk."""
-    from atd3_sumo.sumo.outputs import tally_trace
+    from atd3_sumo.sumo.run_tally import tally_trace
 
     summary = json.loads((out / "summary.json").read_text())
     again = tally_trace(trace).reasons()

@@ -5,7 +5,7 @@ Pure functions over small tables in SI units, so that each can be checked by han
 - ``fcd``: one row per vehicle per step: time_s, vehicle, type, speed_mps, chainage_m
   (NaN off the main line); :func:`fcd_frame` makes it from SUMO's ``fcd.parquet``;
 - ``conflicts``: SSM conflicts already de-duplicated (one per vehicle pair and episode,
-  :func:`atd3_sumo.sumo.outputs.read_ssm_conflicts`): begin_s, min_ttc_s, max_drac_mps2,
+  :func:`atd3_sumo.sumo.ssm.read_ssm_conflicts`): begin_s, min_ttc_s, max_drac_mps2,
   pet_s (NaN where SUMO gave no value);
 - ``collisions``: time_s, collider, victim (``collisions.csv``);
 - ``trace``: the learned drivers' ``traces.parquet``.
@@ -23,7 +23,8 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.observation import FEATURES
-from atd3_sumo.sumo.outputs import SSAM_PET_S, SSAM_TTC_S, attention_at
+from atd3_sumo.sumo.ssm import SSAM_PET_S, SSAM_TTC_S
+from atd3_sumo.sumo.traces import attention_at
 
 HARD_BRAKING_MPS2 = -3.0
 """A deceleration stronger than this is hard braking, m/s²."""

@@ -41,9 +41,9 @@ from atd3_sumo.studies.zone_measures import (
     run_measures,
 )
 from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.outputs import read_ssm_conflicts
 from atd3_sumo.sumo.runner import DT_S, RunConfig, SSMConfig, run_scenario
 from atd3_sumo.sumo.scenario import Scenario
+from atd3_sumo.sumo.ssm import read_ssm_conflicts
 from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S, PAPER_OFFSET_S, placed_zone
 
 NO_ZONE = "no zone"

@@ -13,7 +13,7 @@ run of consecutive steps in which one vehicle follows the same leader within ran
 it TTC and DRAC are taken at every step (:func:`atd3_sumo.physics.following_ttc_drac`); an
 encounter whose minimum TTC fell below the TTC threshold or whose maximum DRAC rose above
 the DRAC threshold is a conflict, one row of
-:data:`~atd3_sumo.sumo.outputs.SSM_CONFLICT_COLUMNS` (``begin_s``/``end_s``: the encounter,
+:data:`~atd3_sumo.sumo.ssm.SSM_CONFLICT_COLUMNS` (``begin_s``/``end_s``: the encounter,
 as SUMO's device reports it; ``pet_s`` NaN).
 
 What it does not see, unlike SUMO's device: vehicles on crossing or merging paths before
@@ -101,10 +101,10 @@ class FollowingConflicts:
 
     def close(self):
         """End every open encounter and return the conflicts (a DataFrame of
-        :data:`~atd3_sumo.sumo.outputs.SSM_CONFLICT_COLUMNS`, in order of their end)."""
+        :data:`~atd3_sumo.sumo.ssm.SSM_CONFLICT_COLUMNS`, in order of their end)."""
         import pandas as pd
 
-        from atd3_sumo.sumo.outputs import SSM_CONFLICT_COLUMNS
+        from atd3_sumo.sumo.ssm import SSM_CONFLICT_COLUMNS
 
         for f, e in self._open.items():
             self._finish(f, e)

@@ -19,7 +19,7 @@ Learned drivers are chosen at departure (:class:`~atd3_sumo.sumo.selection.Learn
 by vType, by the ``has.atd3.device`` parameter, or by a seeded share); each one's own vType
 parameters feed the fail-safes and the hand-over to SUMO. :meth:`LearnedDrivers.step` runs
 the controller (:mod:`atd3_sumo.sumo.controller`) and streams one trace row per learned
-vehicle (:mod:`atd3_sumo.sumo.outputs`): to ``traces_dir`` if given (made if missing), else
+vehicle (:mod:`atd3_sumo.sumo.traces`): to ``traces_dir`` if given (made if missing), else
 to a temporary folder; :meth:`LearnedDrivers.traces` reads every row so far, mid-run too.
 
 Created mid-run, it takes over the selected vehicles already on the road (at its first
@@ -48,12 +48,14 @@ from atd3_sumo.observation import FEATURES
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.controller import ControllerConfig, LearnedDriverController
 from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.outputs import RunTally, TraceWriter, collision_record
 from atd3_sumo.sumo.overlay import apply_overlay, bare_scenario
+from atd3_sumo.sumo.run_tally import RunTally
+from atd3_sumo.sumo.safety_events import collision_record
 from atd3_sumo.sumo.scenario import Scenario
 from atd3_sumo.sumo.selection import LearnedSelection
 from atd3_sumo.sumo.sumo_drivers import SumoDriverEffects
 from atd3_sumo.sumo.sumocfg import POLICY_STEP_HINT, SumoConfigError, scan_routes
+from atd3_sumo.sumo.traces import TraceWriter
 from atd3_sumo.sumo.zones import ZoneSpeedCaps
 from atd3_sumo.torch_threads import one_torch_thread
 
@@ -140,7 +142,8 @@ class LearnedDrivers:
         self.teleports = 0
         """Teleports SUMO started so far."""
         self.collisions: list[dict] = []
-        """Every collision SUMO reported (:data:`atd3_sumo.sumo.outputs.COLLISION_COLUMNS`)."""
+        """Every collision SUMO reported
+        (:data:`atd3_sumo.sumo.safety_events.COLLISION_COLUMNS`)."""
         self._learned: list[tuple] = []
         self._learned_ids: set[str] = set()
         self.time_s = math.nan

@@ -12,7 +12,7 @@ one), jam teleports off (by default), an SSM device on every vehicle (TTC, DRAC,
 Faults are survived and counted in the summary: teleports, vehicles removed mid-run,
 leaders that vanish, invalid actor outputs, emergency braking, collisions.
 
-Outputs are streamed (:mod:`atd3_sumo.sumo.outputs`): traces and FCD go to disk in blocks
+Outputs are streamed (:mod:`atd3_sumo.sumo.traces`): traces and FCD go to disk in blocks
 as the run goes, so memory stays flat in run length. Everything is written into a staging
 folder ``.<out>.partial-*`` next to ``out_dir`` and moved into place only at the end: a
 failed run leaves nothing half-written. SIGINT or SIGTERM stop the run cleanly at the end of
@@ -39,19 +39,14 @@ from pathlib import Path
 
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.controller import ControllerConfig, LearnedDriverController
+from atd3_sumo.sumo.fcd import fcd_rows, fcd_schema
 from atd3_sumo.sumo.following_conflicts import FollowingConflicts
 from atd3_sumo.sumo.geometry import Corridor
 from atd3_sumo.sumo.learned_drivers import LearnedDrivers
-from atd3_sumo.sumo.outputs import (
-    COLLISION_COLUMNS,
-    CsvToParquet,
-    emergency_braking_warnings,
-    fcd_rows,
-    fcd_schema,
-    read_ssm_conflicts,
-    ssm_summary,
-)
+from atd3_sumo.sumo.safety_events import COLLISION_COLUMNS, emergency_braking_warnings
 from atd3_sumo.sumo.scenario import LEARNED_TYPE, Scenario, write_demand
+from atd3_sumo.sumo.ssm import read_ssm_conflicts, ssm_summary
+from atd3_sumo.sumo.tables import CsvToParquet
 from atd3_sumo.torch_threads import one_torch_thread
 
 DT_S = 0.1
