@@ -331,6 +331,7 @@ def test_api_through_traci_gives_libsumos_traces(ramps, policy):
     import libsumo
     import traci
 
+    from atd3_sumo.sumo.controller import OBSERVED_VARS
     from atd3_sumo.sumo.learned_drivers import LearnedDrivers
 
     traces = {}
@@ -345,6 +346,8 @@ def test_api_through_traci_gives_libsumos_traces(ramps, policy):
                 drivers.step()
             if name == "traci":
                 vid = drivers.controller.vehicles[0]
+                # read through one subscription per learned vehicle, not a call per value
+                assert set(sumo.vehicle.getSubscriptionResults(vid)) == set(OBSERVED_VARS)
                 assert sumo.vehicle.getColor(vid) in {*attention_colours(
                     np.linspace(0, math.log(10), 200), 10), SUMO_DRIVEN_RGBA}
         finally:

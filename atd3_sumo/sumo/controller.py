@@ -52,7 +52,10 @@ own code binds learned drivers as it binds SUMO's (the shipped scenarios' zones 
 vehicle caps and the zone fail-safe instead, never lane speeds).
 
 Every libsumo call goes through ``sumo``, the module driving the simulation: libsumo, or
-traci for a run watched in sumo-gui (the two share one API).
+traci for a run watched in sumo-gui (the two share one API). Through traci, where every
+call is a round trip to SUMO, each learned vehicle is subscribed at registration to what
+the observe phase reads of it (speed, lane, lane position, allowed speed, leader), so a step
+reads them all in one round trip.
 """
 
 from __future__ import annotations
@@ -83,6 +86,11 @@ LEARNED_SPEED_MODE = 32
 """All of SUMO's speed checks off, so setAcceleration is applied exactly."""
 SUMO_SPEED_MODE = 31
 """SUMO's default: its own model drives, within its safety rules."""
+OBSERVED_VARS = (0x40, 0x51, 0x56, 0x68, 0xb7)
+"""TraCI variables the observe phase reads of a learned vehicle, in the order of
+LearnedDriverController._getters: speed, lane, lane position, leader, allowed speed
+(traci.constants VAR_SPEED, VAR_LANE_ID, VAR_LANEPOSITION, VAR_LEADER,
+VAR_ALLOWED_SPEED)."""
 ENVELOPE_MODES = ("handover", "allow")
 """What happens to a decision outside the training envelope: SUMO drives that step, or
 learned control is kept (and counted)."""
@@ -143,6 +151,7 @@ class LearnedDriverController:
         """(vehicle, signal, link index, time s, who drove: 'learned' or 'sumo') of every
         learned vehicle's passage of a stop line on red."""
         self._has_signals = sumo.trafficlight.getIDCount() > 0
+        self._subscribes = sumo.__name__.split(".")[0] == "traci"  # round trips to avoid
         self._time_s = math.nan  # of the step being made
         self._interval_s = self.dt_s  # until the next step
         self._lane_path: dict[str, tuple] = {}  # internal lane -> it and its internal successors
@@ -220,6 +229,11 @@ class LearnedDriverController:
         self.last_lane[s] = -1
         self.last_leader[s] = ""
         self.stopping_for[s] = ""
+        if self._subscribes:
+            import traci.constants as tc
+
+            v.subscribe(vehicle, OBSERVED_VARS, parameters={
+                tc.VAR_LEADER: ("d", self.config.lookahead_m)})
         bisect.insort(self._ids, vehicle)
         self._order = None
 
@@ -316,7 +330,6 @@ class LearnedDriverController:
     def _observe(self) -> dict:
         """Read every learned vehicle and push the new observations into the windows."""
         sumo = self.sumo
-        v = sumo.vehicle
         ids, slots = self._order_arrays()
         n = len(ids)
         speed, pos, allowed = np.empty(n), np.empty(n), np.empty(n)
@@ -324,8 +337,7 @@ class LearnedDriverController:
         code = np.zeros(n, np.int64)
         leader = np.full(n, "", dtype=object)
         keep = np.ones(n, bool)
-        get_speed, get_lane, get_pos, get_leader, get_allowed = (
-            v.getSpeed, v.getLaneID, v.getLanePosition, v.getLeader, v.getAllowedSpeed)
+        get_speed, get_lane, get_pos, get_leader, get_allowed = self._getters()
         look, lanes = self.config.lookahead_m, self._lane_code
         for i, vid in enumerate(ids):
             try:
@@ -394,6 +406,24 @@ class LearnedDriverController:
                 "lane_limit_mps": allowed, "dead_end": lane_info["dead_end"],
                 "junction": junction,
                 "zone_limit_mps": zone_speed_limit_mps(self.scenario.zones, chainage)}
+
+    def _getters(self):
+        """speed, lane, lane position, leader and allowed speed of a vehicle: libsumo's
+        getters, or through traci the step's subscription results (a round trip only for
+        a vehicle not subscribed yet, or a leader that is not learned)."""
+        v = self.sumo.vehicle
+        plain = (v.getSpeed, v.getLaneID, v.getLanePosition, v.getLeader, v.getAllowedSpeed)
+        if not self._subscribes:
+            return plain
+        results = v.getAllSubscriptionResults()
+
+        def read(k, fallback):
+            def get(vid, *args):
+                r = results.get(vid)
+                return fallback(vid, *args) if r is None else r[OBSERVED_VARS[k]]
+            return get
+
+        return tuple(read(k, f) for k, f in enumerate(plain))
 
     # -- signals, right of way, merges (atd3_sumo.sumo.right_of_way) -------------------
 
