@@ -6,9 +6,12 @@ on arrays over the learned vehicles in ascending id order:
 
 1. **observe**: new learned vehicles (chosen at departure by a
    :class:`~atd3_sumo.sumo.selection.LearnedSelection`) get a slot, departed ones free
-   theirs; for each, read speed, lane, lane position and leader (``getLeader``'s distance +
-   the follower's minGap = the bumper-to-bumper gap, as in the training data); the lane's
-   edge, chainage offset, legal limit and dead-end flag come from a per-lane cache; the
+   theirs; for each, read speed, lane, lane position, allowed speed (``getAllowedSpeed``:
+   the limit times its speed factor) and leader (``getLeader``'s distance + the follower's
+   minGap = the bumper-to-bumper gap, as in the training data); signals, right of way and
+   merges are checked (:mod:`atd3_sumo.sumo.right_of_way`: a red signal's stop line
+   becomes a standing leader, a merging foe's distance is never taken for a gap); the
+   lane's edge, chainage offset, length and dead-end flag come from a per-lane cache; the
    rolling windows of T observations (one (slots, T, 3) array, built by
    :func:`atd3_sumo.observation.make_observation`) take the new observation, except for
    drivers glancing at an advertisement, who keep their stale observations;
@@ -16,12 +19,12 @@ on arrays over the learned vehicles in ascending id order:
    policy's training envelope (:class:`atd3_sumo.envelope.TrainingEnvelope`); the ready
    ones (inside, or all under ``envelope='allow'``) are decided by ONE ``Policy.act`` call;
    the fail-safes (:mod:`atd3_sumo.sumo.failsafe`) bound the result, with the vehicle's
-   own vType parameters (maxSpeed, emergencyDecel; minGap enters the gap, decel the count of
-   hard braking);
+   own vType parameters (accel, emergencyDecel, maxSpeed; minGap enters the gap, decel the
+   yellow rule and the count of hard braking);
 3. **command**: the applied acceleration is sent with ``setAcceleration(id, a, dt)`` under
    speed mode 32 (every SUMO check off, right of way inside junctions disregarded too),
    which SUMO applies exactly: v(t+dt) = v + a·dt; a driver that is not ready is handed to
-   SUMO (speed mode 31, the vType's IDM drives);
+   SUMO (its own speed mode again, 31 by default: its vType's model drives);
 4. **record**: the step's trace columns (one entry per learned vehicle in the network).
 
 Life cycle (the reason is written to the trace):
@@ -31,6 +34,9 @@ Life cycle (the reason is written to the trace):
   pairs have gaps under 120 m); the window is cleared, and a new leader starts a new warm-up;
 - ``lane_end``: on a lane without continuation (an acceleration lane) SUMO drives, so that
   its lane-change model merges the vehicle; the window keeps filling meanwhile;
+- ``right_of_way``: approaching a link without priority, and through its junction, SUMO
+  drives and decides the gap acceptance; ``junction_foe``: a foe inside the junction, or a
+  merging foe as the leader (its distance is no bumper gap, and is not observed);
 - ``out_of_envelope``: the newest observation lies outside the training envelope; SUMO
   drives for this step (``envelope='allow'`` keeps learned control and only counts it);
 - ``invalid_action``: the actor returned NaN or inf; SUMO drives for this step;
@@ -42,14 +48,15 @@ Life cycle (the reason is written to the trace):
   crossing a junction breaks nothing); their chainage is measured too, so zones and ads
   stay continuous there.
 
-Faults are survived and counted in :attr:`LearnedDriverController.faults`: a vehicle removed
-by SUMO (a collision under ``collision.action remove``) or a user is dropped, and counted
-when it leaves away from its route's end or vanishes while being read; one off the road
-(teleporting) has no row for that step (SUMO's FCD has none either); a leader that vanishes
-between the leader query and its speed read counts as no leader. The legal speed of every
-lane in use is read at every step, so a variableSpeedSign or a lane speed set by the user's
-own code binds learned drivers as it binds SUMO's (the shipped scenarios' zones act through
-vehicle caps and the zone fail-safe instead, never lane speeds).
+Faults are survived and counted in :attr:`LearnedDriverController.faults`: a vehicle that
+leaves (SUMO's arrived list: wherever its route ends, or removed) is dropped, and counted
+as removed when SUMO listed it among the step's colliding vehicles, or when it vanishes
+while being read; one off the road (teleporting) has no row for that step (SUMO's FCD has
+none either); a leader that vanishes between the leader query and its speed read counts as
+no leader. Every driver's allowed speed is read at every step, so a variableSpeedSign or a
+lane speed set by the user's own code binds learned drivers as it binds SUMO's (the shipped
+scenarios' zones act through speed-factor caps and the zone fail-safe instead, never lane
+speeds).
 
 Every libsumo call goes through ``sumo``, the module driving the simulation: libsumo, or
 traci for a run watched in sumo-gui (the two share one API). Through traci, where every
