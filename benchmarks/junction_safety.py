@@ -25,7 +25,7 @@ from pathlib import Path
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.shipped import POLICY_PATH
 from atd3_sumo.sumo.learned_drivers import LearnedDrivers
-from atd3_sumo.sumo.right_of_way import SignalEntries
+from atd3_sumo.sumo.right_of_way import SignalEntries, link_states, step_reach_m
 from atd3_sumo.torch_threads import one_torch_thread
 
 
@@ -49,15 +49,8 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
         libsumo.start(command)
         try:
             drivers = LearnedDrivers(policy, share=share, seed=seed, device_param=False)
-            v, tls = libsumo.vehicle, libsumo.trafficlight
+            v = libsumo.vehicle
             learned = set()
-            states: dict[str, str] = {}  # signal states of this step
-
-            def state_of(tl: str, index: int) -> str:
-                if tl not in states:
-                    states[tl] = tls.getRedYellowGreenState(tl)
-                return states[tl][index]
-
             while libsumo.simulation.getMinExpectedNumber() > 0 and (
                     end is None or libsumo.simulation.getTime() < end - 1e-6):
                 libsumo.simulationStep()
@@ -65,12 +58,12 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
                 learned.update(drivers.controller.vehicles)
                 for vid in libsumo.simulation.getArrivedIDList():
                     entries.forget(vid)
-                states.clear()
+                state_of = link_states(libsumo.trafficlight)
                 for vid in v.getIDList():
                     if not v.getLaneID(vid):
                         continue
                     nxt = v.getNextTLS(vid)
-                    reach = v.getSpeed(vid) * 0.1 + v.getAccel(vid) * 0.01 + 0.5
+                    reach = step_reach_m(v.getSpeed(vid), v.getAccel(vid), drivers.dt_s)
                     if entries.update(vid, nxt[0] if nxt else None, reach, state_of):
                         red_by["learned" if vid in learned else "sumo"] += 1
             summary = drivers.summary()

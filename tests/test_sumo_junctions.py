@@ -186,6 +186,15 @@ def test_vehicle_limits_bound_the_command_by_hand():
 
 # -- real SUMO runs on the networks built here -------------------------------------------
 
+def _flow(fid: str, vtype: str, edges: str, vehs_per_hour: float, end_s: float,
+          depart_speed: str | None = "max", extra: str = "", inside: str = "") -> str:
+    """One <flow> from t = 0 to ``end_s`` over the route ``edges``."""
+    speed = "" if depart_speed is None else f' departSpeed="{depart_speed}"'
+    return (f'<flow id="{fid}" type="{vtype}" begin="0" end="{end_s}" '
+            f'vehsPerHour="{vehs_per_hour}"{speed}{extra}><route edges="{edges}"/>{inside}'
+            "</flow>")
+
+
 def _learned_routes(flows: str, learned_type: str = "") -> str:
     learned = learned_type or CAR.replace('id="car"', 'id="learned"')
     return f"<routes>{CAR}{learned}{flows}</routes>"
@@ -194,8 +203,7 @@ def _learned_routes(flows: str, learned_type: str = "") -> str:
 @pytest.mark.sumo
 def test_cycling_signal_every_learned_driver_stops_for_red(nets, tmp_path):
     routes = _learned_routes(
-        '<flow id="f" type="learned" begin="0" end="300" vehsPerHour="1400" '
-        'departSpeed="max"><route edges="a_t t_b"/></flow>',
+        _flow("f", "learned", "a_t t_b", 1400, 300),
         CAR.replace('id="car"', 'id="learned" speedFactor="0.9" speedDev="0"'))
     cfg = _config(nets, "signal", routes, additional="signal.add.xml")
     summary, trace = _run(cfg, tmp_path / "s")
@@ -219,12 +227,9 @@ def test_cycling_signal_every_learned_driver_stops_for_red(nets, tmp_path):
 @pytest.mark.sumo
 def test_minor_road_drivers_yield_to_the_major_road(nets, tmp_path):
     routes = _learned_routes(
-        '<flow id="major" type="car" begin="0" end="300" vehsPerHour="1200" '
-        'departSpeed="max"><route edges="w_c c_e"/></flow>'
-        '<flow id="minor" type="learned" begin="0" end="300" vehsPerHour="300" '
-        'departSpeed="max"><route edges="s_c c_n"/></flow>'
-        '<flow id="turn" type="learned" begin="0" end="300" vehsPerHour="150" '
-        'departSpeed="max"><route edges="s_c c_e"/></flow>')
+        _flow("major", "car", "w_c c_e", 1200, 300)
+        + _flow("minor", "learned", "s_c c_n", 300, 300)
+        + _flow("turn", "learned", "s_c c_e", 150, 300))
     summary, trace = _run(_config(nets, "cross", routes), tmp_path / "c")
     assert summary["collisions"] == 0
     yielding = trace[trace["reason"] == "right_of_way"]
@@ -257,10 +262,8 @@ def _fcd_chord_check(out: Path, trace: pd.DataFrame, length_m: float = 5.0) -> i
 @pytest.mark.sumo
 def test_merging_lanes_every_driver_learned(nets, tmp_path):
     routes = _learned_routes(
-        '<flow id="main" type="learned" begin="0" end="300" vehsPerHour="1100" '
-        'departSpeed="max"><route edges="a_m m_e"/></flow>'
-        '<flow id="ramp" type="learned" begin="0" end="300" vehsPerHour="500" '
-        'departSpeed="max"><route edges="r_m m_e"/></flow>')
+        _flow("main", "learned", "a_m m_e", 1100, 300)
+        + _flow("ramp", "learned", "r_m m_e", 500, 300))
     summary, trace = _run(_config(nets, "merge", routes), tmp_path / "m")
     assert summary["collisions"] == 0
     handed = summary["handovers_to_sumo_vehicle_steps"]
@@ -277,9 +280,9 @@ def test_merging_lanes_every_driver_learned(nets, tmp_path):
 @pytest.mark.sumo
 def test_roundabout_every_driver_learned(nets, tmp_path):
     flows = "".join(
-        f'<flow id="f{i}_{d}" type="learned" begin="0" end="240" vehsPerHour="120" '
-        f'departSpeed="max"><route edges="in{i} '
-        + " ".join(f"r{(i + m) % 4}" for m in range(d)) + f' out{(i + d) % 4}"/></flow>'
+        _flow(f"f{i}_{d}", "learned", " ".join([f"in{i}", *(f"r{(i + m) % 4}" for m in
+                                                         range(d)), f"out{(i + d) % 4}"]),
+              120, 240)
         for i in range(4) for d in (1, 2, 3))
     summary, trace = _run(_config(nets, "roundabout", _learned_routes(flows), end_s=240),
                           tmp_path / "r")
@@ -293,8 +296,7 @@ def test_roundabout_every_driver_learned(nets, tmp_path):
 @pytest.mark.sumo
 def test_arrivals_anywhere_are_no_faults_and_removals_after_collisions_are(nets, tmp_path):
     routes = _learned_routes(
-        '<flow id="f" type="learned" begin="0" end="60" vehsPerHour="1200" '
-        'departSpeed="max" arrivalPos="random"><route edges="a_m m_e"/></flow>')
+        _flow("f", "learned", "a_m m_e", 1200, 60, extra=' arrivalPos="random"'))
     summary, trace = _run(_config(nets, "merge", routes, end_s=120), tmp_path / "a")
     ends = trace.groupby("vehicle").last()
     assert summary["faults"]["removed_vehicles"] == 0
@@ -310,8 +312,7 @@ def test_truck_vtype_bounds_the_learned_command(nets, tmp_path):
     truck = CAR.replace('id="car"', 'id="learned"').replace('accel="2.6"', 'accel="0.2"') \
         .replace('emergencyDecel="9"', 'emergencyDecel="5"')
     routes = _learned_routes(
-        '<flow id="f" type="learned" begin="0" end="60" vehsPerHour="1200" '
-        'departSpeed="0"><route edges="a_m m_e"/></flow>', truck)
+        _flow("f", "learned", "a_m m_e", 1200, 60, depart_speed="0"), truck)
     summary, trace = _run(_config(nets, "merge", routes, end_s=120), tmp_path / "t")
     learned = trace[trace["control"] == "learned"]
     assert learned["accel_applied_mps2"].between(-5.0, 0.2 + 1e-12).all()
@@ -324,8 +325,7 @@ def test_truck_vtype_bounds_the_learned_command(nets, tmp_path):
 
 @pytest.mark.sumo
 def test_euler_is_warned_and_stated(nets, tmp_path):
-    routes = _learned_routes('<flow id="f" type="learned" begin="0" end="20" '
-                             'vehsPerHour="900"><route edges="a_m m_e"/></flow>')
+    routes = _learned_routes(_flow("f", "learned", "a_m m_e", 900, 20, depart_speed=None))
     cfg = _config(nets, "merge", routes, end_s=30, ballistic=False, cfg_name="euler.sumocfg")
     with pytest.warns(UserWarning, match="Euler"):
         summary, _ = _run(cfg, tmp_path / "e")
@@ -335,10 +335,9 @@ def test_euler_is_warned_and_stated(nets, tmp_path):
 @pytest.mark.sumo
 def test_gzipped_routes_and_a_cfg_of_any_name(nets, tmp_path, capsys):
     routes = _learned_routes(
-        '<flow id="marked" type="car" begin="0" end="30" vehsPerHour="900" departSpeed="max">'
-        '<route edges="a_m m_e"/><param key="has.atd3.device" value="true"/></flow>'
-        '<flow id="plain" type="car" begin="0" end="30" vehsPerHour="900" departSpeed="max">'
-        '<route edges="r_m m_e"/></flow>')
+        _flow("marked", "car", "a_m m_e", 900, 30,
+              inside='<param key="has.atd3.device" value="true"/>')
+        + _flow("plain", "car", "r_m m_e", 900, 30))
     cfg = _config(nets, "merge", routes, end_s=40, cfg_name="interchangeSim.cfg",
                   route_file="gz.rou.xml.gz")
     out = tmp_path / "g"
@@ -356,9 +355,7 @@ def test_gzipped_routes_and_a_cfg_of_any_name(nets, tmp_path, capsys):
 # -- the API in the user's own loop ------------------------------------------------------
 
 def _signal_cfg(nets: Path, end_s: float = 120) -> Path:
-    routes = _learned_routes('<flow id="f" type="car" begin="0" end="120" '
-                             'vehsPerHour="1400" departSpeed="max"><route edges="a_t t_b"/>'
-                             '</flow>')
+    routes = _learned_routes(_flow("f", "car", "a_t t_b", 1400, 120))
     return _config(nets, "signal", routes, additional="signal.add.xml", end_s=end_s,
                    cfg_name="api.sumocfg", route_file="api.rou.xml")
 
@@ -441,9 +438,7 @@ def test_rerouted_vehicle_is_followed_to_its_new_target(nets, policy):
 
     from atd3_sumo.sumo.learned_drivers import LearnedDrivers
 
-    routes = _learned_routes('<flow id="f" type="learned" begin="0" end="40" '
-                             'vehsPerHour="600" departSpeed="max"><route edges="w_c c_e"/>'
-                             '</flow>')
+    routes = _learned_routes(_flow("f", "learned", "w_c c_e", 600, 40))
     libsumo.start(["sumo", "-c", str(_config(nets, "cross", routes, end_s=120,
                                              cfg_name="reroute.sumocfg")),
                    "--no-step-log", "true"])

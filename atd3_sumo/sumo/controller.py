@@ -83,6 +83,8 @@ from atd3_sumo.sumo.geometry import Corridor
 from atd3_sumo.sumo.right_of_way import (
     STOP_LINE_PREFIX,
     SignalEntries,
+    link_states,
+    step_reach_m,
     stops_at_signal,
     yield_reach_m,
 )
@@ -468,10 +470,9 @@ class LearnedDriverController:
         # only a driver within the look-ahead of its lane's end can have one
         near = (leader != "") & (internal | (to_lane_end_m <= self.config.lookahead_m))
         for i in np.flatnonzero(near):
-            lead_lane = v.getLaneID(leader[i])
-            if not lead_lane.startswith(":") or lead_lane == lanes["lane"][code[i]]:
+            lead_lane, mine = v.getLaneID(leader[i]), lanes["lane"][code[i]]
+            if not lead_lane.startswith(":") or lead_lane == mine:
                 continue
-            mine = lanes["lane"][code[i]]
             path = set(self._path(mine)) if internal[i] else set()
             for link in v.getNextLinks(ids[i]):
                 if link[4]:
@@ -482,25 +483,18 @@ class LearnedDriverController:
     def _stop_lines(self, ids, slots, speed, leader, gap, leader_speed, link_leader) -> None:
         """A red (or stoppable yellow) signal's stop line becomes a standing leader where it
         is nearer than the real one (in place); counts passages on red."""
-        v, tls = self.sumo.vehicle, self.sumo.trafficlight
-        states: dict[str, str] = {}
-
-        def state_of(tl: str, index: int) -> str:
-            if tl not in states:
-                states[tl] = tls.getRedYellowGreenState(tl)
-            return states[tl][index]
-
+        v = self.sumo.vehicle
+        state_of = link_states(self.sumo.trafficlight)
         n = len(ids)
         tl_id = np.full(n, "", dtype=object)
         tl_link = np.full(n, "", dtype=object)
         tl_state = np.full(n, "", dtype="<U1")
         tl_dist = np.full(n, np.inf)
-        accel = self.accel_mps2[slots]
+        reach = step_reach_m(speed, self.accel_mps2[slots], self._interval_s)
         for i, vid in enumerate(ids.tolist()):
             nxt = v.getNextTLS(vid)
             first = nxt[0] if nxt else None
-            reach = (speed[i] + accel[i] * self._interval_s) * self._interval_s + 0.5
-            if self.signals.update(vid, first, reach, state_of):
+            if self.signals.update(vid, first, reach[i], state_of):
                 who = "learned" if self.learned_mode[slots[i]] else "sumo"
                 self.red_entries.append((vid, *self.signals.on_red[-1][1:], self._time_s,
                                          who))

@@ -84,10 +84,6 @@ class Corridor:
         check_chainages(scenario, offset)
         return cls(starts, lengths, offset, dead_ends)
 
-    def in_any(self, x_m: float, spans) -> bool:
-        """Whether chainage ``x_m`` lies in one of the (start_m, end_m) spans."""
-        return any(a.start_m <= x_m < a.end_m for a in spans)
-
 
 def _check_edges(scenario: Scenario, net) -> None:
     """Main-line and route edges exist in the network, and each route's edges connect."""

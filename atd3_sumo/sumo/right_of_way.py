@@ -66,6 +66,25 @@ def stops_at_signal(state, dist_m, speed_mps, decel_mps2, emergency_decel_mps2,
     return ((red | (yellow & np.asarray(stopping))) & possible) | (yellow & comfortable)
 
 
+def step_reach_m(speed_mps, accel_mps2, dt_s: float):
+    """The farthest a vehicle can travel in the coming ``dt_s`` (at its vType's accel), plus
+    0.5 m: how near a stop line must be for :class:`SignalEntries` to count a passage, m."""
+    return (speed_mps + accel_mps2 * dt_s) * dt_s + 0.5
+
+
+def link_states(trafficlight):
+    """A function (signal id, link index) -> that link's state now, each signal's state
+    read once (make one per step)."""
+    states: dict[str, str] = {}
+
+    def state_of(tl: str, index: int) -> str:
+        if tl not in states:
+            states[tl] = trafficlight.getRedYellowGreenState(tl)
+        return states[tl][index]
+
+    return state_of
+
+
 def yield_reach_m(speed_mps, decel_mps2, lead_s: float, margin_m: float):
     """How far before a link without priority SUMO takes the driver over: its braking
     distance at ``decel_mps2`` plus ``lead_s`` of driving plus ``margin_m``, m."""
