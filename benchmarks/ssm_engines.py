@@ -3,7 +3,10 @@
 Runs a shipped scenario twice with the same seed (the traffic is the same: the SSM device
 does not act on it), once per ``--ssm-engine``, and compares their conflicts pair by pair:
 how many of the device's conflicting pairs the meter finds, whether their minimum TTCs
-agree, what the others look like, and the wall time of each run.
+agree, what the others look like (how many of the device's pairs have a vehicle between
+them that the meter found in conflict with both: a queue, in which the device also pairs a
+vehicle with the one beyond its leader), the encounter types each engine gives, the
+meter's TET and TIT, and the wall time of each run.
 
     .venv/bin/python benchmarks/ssm_engines.py --scenario highway --duration 600
 """
@@ -43,6 +46,13 @@ def compare(scenario: str, duration_s: float, seed: int) -> dict:
     common = sorted(sumo_pairs & following_pairs)
     both = pd.concat({e: by_pair[e].loc[common] for e in SSM_ENGINES}, axis=1)
     sumo_only = by_pair["sumo"].loc[sorted(sumo_pairs - following_pairs)]
+    partners: dict[str, set[str]] = {}
+    for a, b in following_pairs:
+        partners.setdefault(a, set()).add(b)
+        partners.setdefault(b, set()).add(a)
+    types = {e: r["conflicts"].groupby(["vehicle_a", "vehicle_b"])["encounter_type"].first()
+             for e, r in runs.items()}
+    meter = runs["following"]["conflicts"]
     return {
         "scenario": scenario, "duration_s": duration_s, "seed": seed,
         "wall_s": {e: round(r["wall_s"], 1) for e, r in runs.items()},
@@ -52,7 +62,16 @@ def compare(scenario: str, duration_s: float, seed: int) -> dict:
         "max_min_ttc_difference_s": float((both["sumo"] - both["following"]).abs().max())
         if common else None,
         "sumo_only_min_ttc_s": sumo_only.describe().to_dict() if len(sumo_only) else None,
+        "sumo_only_with_a_vehicle_between": sum(
+            bool(partners.get(a, set()) & partners.get(b, set())) for a, b in sumo_only.index),
         "following_only_pairs": len(following_pairs - sumo_pairs),
+        "encounter_types": {e: r["conflicts"]["encounter_type"].value_counts(dropna=False)
+                            .rename(str).to_dict() for e, r in runs.items()},
+        "types_in_both (sumo -> following)": pd.crosstab(
+            types["sumo"].loc[common], types["following"].loc[common]).stack()
+            .rename(lambda k: f"{k[0]} -> {k[1]}").to_dict() if common else None,
+        "following_tet_s_tit_s2": meter.groupby("encounter_type")[["tet_s", "tit_s2"]]
+            .agg(["sum", "median"]).round(3).to_dict(orient="index"),
     }
 
 

@@ -11,6 +11,10 @@ the memory. ``--sumo-option NAME VALUE`` then changes one of its options (e.g.
 ``--sumo-option device.ssm.range 20``), to measure what an SSM setting costs.
 
     .venv/bin/python benchmarks/sumo_memory.py [--hours 3] [--demand-scale 1.2] [--json F]
+    .venv/bin/python benchmarks/sumo_memory.py --hours 1 --demand-scale 1 --ssm-engine following
+
+(the last: `atd3-sumo run highway --duration 3600 --ssm-engine following`, the shipped
+highway at its own demand, with the conflict meter of :mod:`atd3_sumo.sumo.following_conflicts`)
     .venv/bin/python benchmarks/sumo_memory.py --plain-sumo [--sumo-option NAME VALUE ...]
 
 Not a test: it takes long (a 3-hour run at about 10-20x real time on a 2-core machine).
@@ -28,6 +32,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from atd3_sumo.sumo.runner import SSM_ENGINES
 from atd3_sumo.sumo.scenario import NETWORKS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,7 +104,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the samples and the peak here")
     ap.add_argument("--no-ssm", action="store_true", help="the learned run without SUMO's SSM "
                     "device (`atd3-sumo run --no-ssm`)")
-    ap.add_argument("--ssm-engine", choices=("sumo", "following"), default="sumo",
+    ap.add_argument("--ssm-engine", choices=SSM_ENGINES, default="sumo",
                     help="who measures conflicts in the learned run (`atd3-sumo run "
                     "--ssm-engine`)")
     ap.add_argument("--plain-sumo", action="store_true", help="run the plain sumo binary on "

@@ -14,6 +14,7 @@ import pytest
 
 from atd3_sumo.cli import main
 from atd3_sumo.sumo.binaries import sumo_binary
+from atd3_sumo.sumo.following_conflicts import FollowingConflicts
 from atd3_sumo.sumo.runner import SSMConfig
 
 pytestmark = pytest.mark.sumo
@@ -79,6 +80,12 @@ def test_following_conflict_matches_sumo_and_the_hand_calculation(road, tmp_path
     assert c.min_ttc_s == pytest.approx(ttc.min(), rel=1e-4)
     assert c.min_ttc_s < 3.0 and c.max_drac_mps2 == pytest.approx(
         (closing**2 / (2 * gap))[ttc.index].max(), rel=1e-4)
+    # TET and TIT (Minderhoud & Bovy 2001) over the same steps; SUMO's device has neither
+    exposed = ttc[ttc < 3.0]
+    assert c.tet_s == pytest.approx(0.1 * len(exposed), abs=1e-6)
+    assert c.tit_s2 == pytest.approx(((3.0 - exposed) * 0.1).sum(), rel=1e-4)
+    assert c.encounter_type == sumo_conflicts.iloc[0].encounter_type == "following"
+    assert sumo_conflicts[["tet_s", "tit_s2"]].isna().all(axis=None)
     # the encounter: from the first step within range to the end of the run (the fast car
     # stays behind the standing one)
     assert c.begin_s == pytest.approx(ttc.index.min(), abs=0.05)
@@ -95,3 +102,192 @@ def test_bad_ssm_engine_is_refused(capsys):
     with pytest.raises(SystemExit):
         main(["run", "ring", "--ssm-engine", "x"])
     assert "invalid choice: 'x'" in capsys.readouterr().err
+
+
+# --- the meter driven directly through libsumo, on roads built here -------------------
+
+DT_S = 0.1
+CAR = 'length="5" minGap="2.5" sigma="0" maxSpeed="30" accel="3" decel="9" emergencyDecel="9"'
+
+
+def _network(d: Path, nodes: str, edges: str, connections: str = "") -> Path:
+    (d / "n.nod.xml").write_text(f"<nodes>{nodes}</nodes>")
+    (d / "n.edg.xml").write_text(f"<edges>{edges}</edges>")
+    (d / "n.con.xml").write_text(f"<connections>{connections}</connections>")
+    subprocess.run([sumo_binary("netconvert"), "-n", "n.nod.xml", "-e", "n.edg.xml",
+                    "-x", "n.con.xml", "-o", "n.net.xml"], cwd=d, check=True,
+                   capture_output=True)
+    return d / "n.net.xml"
+
+
+def _start(net: Path, routes: str):
+    """libsumo running ``routes`` on ``net`` (0.1 s steps, collisions only warned)."""
+    import libsumo
+
+    rou = net.with_name("n.rou.xml")
+    rou.write_text(f'<routes><vType id="car" {CAR}/>{routes}</routes>')
+    libsumo.start([sumo_binary("sumo"), "-n", str(net), "-r", str(rou), "--step-length",
+                   str(DT_S), "--collision.action", "warn", "--no-step-log", "true",
+                   "--no-warnings", "true"])
+    return libsumo
+
+
+def _drive(sumo, speeds: dict[str, float]) -> None:
+    """Each vehicle at its speed, whatever is ahead, and no lane change of its own."""
+    for vid, v in speeds.items():
+        sumo.vehicle.setSpeedMode(vid, 0)
+        sumo.vehicle.setLaneChangeMode(vid, 0)
+        sumo.vehicle.setSpeed(vid, v)
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory) -> Path:
+    return _network(tmp_path_factory.mktemp("straight"),
+                    '<node id="a" x="0" y="0"/><node id="b" x="1000" y="0"/>',
+                    '<edge id="a_b" from="a" to="b" numLanes="1" speed="30"/>')
+
+
+def test_tet_and_tit_of_a_closing_pair_by_hand(straight):
+    """A follower at 15 m/s closes on a leader at 10 m/s (0.5 m a step: TTC falls 0.1 s a
+    step) until 5.25 m behind, then takes its speed: TET and TIT as Minderhoud & Bovy define
+    them."""
+    sumo = _start(straight, '<route id="r" edges="a_b"/>'
+                  '<vehicle id="lead" type="car" route="r" depart="0" departPos="100.25" '
+                  'departSpeed="10"/>'
+                  '<vehicle id="follow" type="car" route="r" depart="0" departPos="0" '
+                  'departSpeed="15"/>')
+    try:
+        sumo.simulationStep()
+        _drive(sumo, {"lead": 10.0, "follow": 15.0})
+        meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
+        ttc = []
+        for _ in range(300):
+            sumo.simulationStep()
+            meter.step(sumo.simulation.getTime())
+            gap = sumo.vehicle.getLanePosition("lead") - 5 - \
+                sumo.vehicle.getLanePosition("follow")
+            closing = sumo.vehicle.getSpeed("follow") - sumo.vehicle.getSpeed("lead")
+            if gap <= 50:
+                ttc.append(gap / closing if closing > 0 else np.inf)
+            if gap < 5.5:
+                sumo.vehicle.setSpeed("follow", 10.0)
+        conflicts = meter.close()
+    finally:
+        sumo.close()
+    assert len(conflicts) == 1
+    c = conflicts.iloc[0]
+    assert (c.vehicle_a, c.vehicle_b, c.encounter_type) == ("follow", "lead", "following")
+    exposed = np.array([t for t in ttc if t < 3.0])
+    assert c.tet_s == pytest.approx(DT_S * len(exposed), abs=1e-9)
+    assert c.tit_s2 == pytest.approx(np.sum(3.0 - exposed) * DT_S, rel=1e-6)
+    assert c.min_ttc_s == pytest.approx(min(ttc), rel=1e-6)
+    # closed form: gaps 14.75, 14.25, ..., 5.25 m below TTC* = 3 s, TTC 2.95, 2.85, ...,
+    # 1.05 s: 20 steps, TET = 2 s, TIT = (0.05 + 0.15 + ... + 1.95) · 0.1 = 2 s²
+    assert c.tet_s == pytest.approx(2.0, abs=1e-6)
+    assert c.tit_s2 == pytest.approx(2.0, abs=1e-6)
+
+
+def test_merge_at_a_junction(tmp_path):
+    """Two roads join into one lane: a fast car behind a slow one on the other road, by
+    their distances to the merge, is a merging conflict before either reaches it."""
+    net = _network(tmp_path, '<node id="a" x="0" y="0"/><node id="r" x="0" y="-100"/>'
+                   '<node id="m" x="200" y="0" type="priority"/><node id="o" x="600" y="0"/>',
+                   '<edge id="a_m" from="a" to="m" numLanes="1" speed="30" priority="2"/>'
+                   '<edge id="r_m" from="r" to="m" numLanes="1" speed="30" priority="1"/>'
+                   '<edge id="m_o" from="m" to="o" numLanes="1" speed="30"/>')
+    sumo = _start(net, '<route id="main" edges="a_m m_o"/><route id="ramp" edges="r_m m_o"/>'
+                  '<vehicle id="fast" type="car" route="main" depart="0" departPos="-45" '
+                  'departSpeed="15"/>'
+                  '<vehicle id="slow" type="car" route="ramp" depart="0" departPos="-30" '
+                  'departSpeed="5"/>')
+    try:
+        sumo.simulationStep()
+        _drive(sumo, {"fast": 15.0, "slow": 5.0})
+        meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
+        sumo.simulationStep()
+        first_s = sumo.simulation.getTime()
+        meter.step(first_s)
+        # by hand: each car's distance to m_o (to the end of its road, then through the
+        # junction), the slow one ahead: gap = the difference − its length
+        to_merge = {}
+        for vid in ("fast", "slow"):
+            lane = sumo.vehicle.getLaneID(vid)
+            via = sumo.lane.getLinks(lane)[0][7]
+            to_merge[vid] = sumo.lane.getLength(lane) - sumo.vehicle.getLanePosition(vid) + via
+        expected_ttc = (to_merge["fast"] - to_merge["slow"] - 5) / 10
+        for _ in range(10):
+            sumo.simulationStep()
+            meter.step(sumo.simulation.getTime())
+        conflicts = meter.close()
+    finally:
+        sumo.close()
+    assert 0 < expected_ttc < 3
+    c = conflicts.set_index(["vehicle_a", "vehicle_b"]).loc[("fast", "slow")]
+    assert c.encounter_type == "merging" and c.begin_s == first_s
+    assert c.min_ttc_s <= expected_ttc + 1e-9 and c.tet_s > 0
+
+
+def test_merge_from_an_acceleration_lane_and_a_lane_change(tmp_path):
+    """On a road whose lane 0 ends, a car changes from it in front of a faster one
+    (merging); another changes from lane 2 to lane 1 in front of a faster one
+    (lane_change). Each pair's TTC at the change is the gap over the closing speed."""
+    net = _network(tmp_path, '<node id="a" x="0" y="0"/><node id="b" x="400" y="0"/>'
+                   '<node id="c" x="700" y="0"/>',
+                   '<edge id="a_b" from="a" to="b" numLanes="3" speed="30"/>'
+                   '<edge id="b_c" from="b" to="c" numLanes="2" speed="30"/>',
+                   '<connection from="a_b" to="b_c" fromLane="1" toLane="0"/>'
+                   '<connection from="a_b" to="b_c" fromLane="2" toLane="1"/>')
+    cars = {"merger": (0, 100, 10), "behind_merger": (1, 85, 15),
+            "changer": (2, 300, 10), "behind_changer": (1, 285, 15)}
+    sumo = _start(net, '<route id="r" edges="a_b b_c"/>' + "".join(
+        f'<vehicle id="{v}" type="car" route="r" depart="0" departLane="{lane}" '
+        f'departPos="{pos}" departSpeed="{speed}"/>' for v, (lane, pos, speed) in cars.items()))
+    try:
+        sumo.simulationStep()
+        _drive(sumo, {v: float(c[2]) for v, c in cars.items()})
+        meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
+        for _ in range(3):
+            sumo.simulationStep()
+            meter.step(sumo.simulation.getTime())
+        assert meter.open_encounters == 0  # nobody follows anybody within range yet
+        sumo.vehicle.changeLane("merger", 1, 10.0)
+        sumo.vehicle.changeLane("changer", 1, 10.0)
+        sumo.simulationStep()
+        meter.step(sumo.simulation.getTime())
+        assert {sumo.vehicle.getLaneIndex(v) for v in cars} == {1}
+        at_change = {v: (sumo.vehicle.getLanePosition(v), sumo.vehicle.getSpeed(v))
+                     for v in cars}
+        for _ in range(5):
+            sumo.simulationStep()
+            meter.step(sumo.simulation.getTime())
+        conflicts = meter.close().set_index(["vehicle_a", "vehicle_b"])
+    finally:
+        sumo.close()
+    for lead, fol, kind in (("merger", "behind_merger", "merging"),
+                            ("changer", "behind_changer", "lane_change")):
+        c = conflicts.loc[tuple(sorted((lead, fol)))]
+        (x_l, v_l), (x_f, v_f) = at_change[lead], at_change[fol]
+        assert c.encounter_type == kind
+        assert c.min_ttc_s <= (x_l - 5 - x_f) / (v_f - v_l) + 1e-9 < 3
+
+
+def test_memory_is_kept_only_for_vehicles_on_the_road(straight):
+    """A dense flow passes: the meter keeps an encounter per related pair and a few values
+    per vehicle on the road, nothing of vehicles gone."""
+    sumo = _start(straight, '<route id="r" edges="a_b"/><flow id="f" type="car" route="r" '
+                  'begin="0" end="120" vehsPerHour="2400" departSpeed="max"/>')
+    try:
+        meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
+        most = 0
+        while sumo.simulation.getMinExpectedNumber() > 0:
+            sumo.simulationStep()
+            meter.step(sumo.simulation.getTime())
+            n = sumo.vehicle.getIDCount()
+            assert meter.vehicles_kept == n and meter.open_encounters < max(n, 1)
+            most = max(most, meter.open_encounters)
+        assert most > 10  # pairs were followed
+        sumo.simulationStep()
+        meter.step(sumo.simulation.getTime())
+        assert meter.vehicles_kept == meter.open_encounters == 0
+    finally:
+        sumo.close()

@@ -22,7 +22,30 @@ def _value(el) -> float:
 
 
 SSM_CONFLICT_COLUMNS = ["begin_s", "end_s", "vehicle_a", "vehicle_b", "min_ttc_s",
-                        "max_drac_mps2", "pet_s"]
+                        "max_drac_mps2", "pet_s", "tet_s", "tit_s2", "encounter_type"]
+"""One conflict: its encounter's first and last step (s), the pair (ids in order), minimum
+TTC (s), maximum DRAC (m/s²), PET (s), time-exposed TTC (TET, s) and time-integrated TTC
+(TIT, s²; Minderhoud & Bovy 2001), and the encounter type ('following', 'merging',
+'lane_change', 'crossing'). NaN where the engine does not measure it: PET from leader pairs,
+TET and TIT from SUMO's device (it keeps no per-step TTC without trajectories)."""
+
+_SUMO_ENCOUNTER_TYPES = {1: "following", 2: "following", 3: "following", 18: "following",
+                         5: "merging", 6: "merging", 7: "merging", 8: "merging",
+                         19: "merging", **{c: "crossing" for c in range(9, 18)}}
+"""SUMO's SSM encounter type codes (MSDevice_SSM::EncounterType) by kind; the others
+(no conflict ahead, adjacent lanes, oncoming, collision) map to NaN."""
+
+
+def _encounter_type(conflict) -> str | float:
+    """The type of a SUMO conflict record: that of its minimum TTC, else of its maximum
+    DRAC, else of its PET (the first measured); NaN if none or not a conflict type."""
+    for tag in ("minTTC", "maxDRAC", "PET"):
+        el = conflict.find(tag)
+        if el is not None and el.get("value") not in (None, "NA"):
+            code = el.get("type")
+            return _SUMO_ENCOUNTER_TYPES.get(int(code), math.nan) \
+                if code not in (None, "NA") else math.nan
+    return math.nan
 
 
 def read_ssm_conflicts(path: Path) -> pd.DataFrame:
@@ -30,7 +53,8 @@ def read_ssm_conflicts(path: Path) -> pd.DataFrame:
 
     Both vehicles of a conflict carry an SSM device and each logs it: records of the same
     (unordered) pair whose time intervals overlap are merged into one conflict, keeping the
-    smallest TTC and PET and the largest DRAC.
+    smallest TTC and PET, the largest DRAC, and the type of the smallest TTC. TET and TIT
+    are NaN.
     """
     cols = SSM_CONFLICT_COLUMNS
     if not Path(path).is_file():
@@ -43,7 +67,7 @@ def read_ssm_conflicts(path: Path) -> pd.DataFrame:
             a, b = sorted((el.get("ego"), el.get("foe")))
             rows.append((float(el.get("begin")), float(el.get("end")), a, b,
                          _value(el.find("minTTC")), _value(el.find("maxDRAC")),
-                         _value(el.find("PET"))))
+                         _value(el.find("PET")), math.nan, math.nan, _encounter_type(el)))
             el.clear()
     except ET.ParseError:  # an interrupted run: SUMO did not close the file
         pass
@@ -54,6 +78,8 @@ def read_ssm_conflicts(path: Path) -> pd.DataFrame:
         for r in group.itertuples(index=False):
             if current is not None and r.begin_s <= current["end_s"]:
                 current["end_s"] = max(current["end_s"], r.end_s)
+                if r.min_ttc_s < current["min_ttc_s"]:
+                    current["encounter_type"] = r.encounter_type
                 current["min_ttc_s"] = np.fmin(current["min_ttc_s"], r.min_ttc_s)
                 current["max_drac_mps2"] = np.fmax(current["max_drac_mps2"], r.max_drac_mps2)
                 current["pet_s"] = np.fmin(current["pet_s"], r.pet_s)
