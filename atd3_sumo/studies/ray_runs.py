@@ -3,11 +3,19 @@
 Each run is one Ray task, run by a worker process that holds one simulation at a time
 (libsumo holds one per process); a worker runs its tasks one after another, each starting
 and closing its own simulation, so the import cost (torch, SUMO) is paid once per worker.
-A task whose process dies is retried in a new one.
+A task whose process dies (a crash, a killed worker, a lost node) is retried in a new one
+``retries`` times; a task that raises fails at once, as its error would come again.
 A finished run is written to the cache at once (one JSON file per key, renamed into
 place), so an interrupted or partly failed study keeps every run that finished and the
-next invocation runs only what is missing. A run that raises is tried again
-``retries`` times, then reported with its error; the others go on.
+next invocation runs only what is missing. A failed run is reported with its error; the
+others go on.
+
+A task returns a dict; one with ``"complete": False`` (a run cut short, e.g. stopped by a
+signal inside its worker) is never cached and is reported as failed, so that the next
+invocation runs it again.
+
+Worker output (prints, warnings, tracebacks) is shown on the driver's stdout/stderr,
+prefixed with the task's name and process id; Ray's own log messages below ERROR are not.
 
 Ray is an optional dependency (``pip install 'atd3-sumo[study]'``), imported when needed.
 """
@@ -18,6 +26,7 @@ import json
 import logging
 import os
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,9 +54,12 @@ class ParallelConfig:
     address: str | None = None
     """Join this running Ray cluster ('auto', or 'HOST:PORT') instead of starting one."""
     retries: int = 1
-    """A run that fails is tried again this many times before it is reported."""
+    """A run whose worker process dies (a crash, a kill, a lost node) is tried again this
+    many times before it is reported; a run that raises is reported at once."""
     progress: bool = True
     """A progress bar over runs (with an ETA) on stderr."""
+    runtime_env: dict | None = None
+    """Passed to ray.init, e.g. ``{"working_dir": ...}`` or ``{"env_vars": ...}``."""
 
     def __post_init__(self):
         if self.workers is not None and self.workers < 1:
@@ -100,8 +112,9 @@ def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,
             shared: dict | None = None) -> list[Outcome]:
     """``fn(**jobs[key], **shared)`` for every key not in the cache, each a Ray task;
     returns one outcome per job, in the order of ``jobs``. ``shared`` values (e.g. a
-    policy) are put into Ray's object store once. Ctrl-C or SIGTERM cancels the runs
-    still going and raises KeyboardInterrupt; finished runs stay cached."""
+    policy) are put into Ray's object store once. A result with ``"complete": False`` is
+    a failed outcome, never cached. Ctrl-C or SIGTERM cancels the runs still going and
+    raises KeyboardInterrupt; finished runs stay cached."""
     outcomes: dict[str, Outcome] = {}
     todo = {}
     for key, kwargs in jobs.items():
@@ -115,25 +128,44 @@ def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,
     return [outcomes[k] for k in jobs]
 
 
+LOG_GRACE_S = 1.0
+"""How long a Ray started by run_all is kept up after the last run, for its output to
+reach the driver (it takes about 0.1 s)."""
+
+TRUNCATED = ("truncated: the run returned complete=False (cut short, e.g. stopped by a "
+             "signal inside its worker); not cached")
+"""The error of a run whose result says it is not complete."""
+
+
 def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared: dict):
     from tqdm import tqdm
 
     ray = require_ray()
     started = not ray.is_initialized()
+    # log_to_driver: the workers' stdout/stderr reach the driver; logging_level: Ray's own
+    # messages do not, below ERROR
+    quiet = dict(logging_level=logging.ERROR, log_to_driver=True, runtime_env=cfg.runtime_env)
     if started and cfg.address:
-        ray.init(address=cfg.address, logging_level=logging.ERROR, log_to_driver=False)
+        ray.init(address=cfg.address, **quiet)
     elif started:
         ray.init(num_cpus=cfg.workers or os.cpu_count(), include_dashboard=False,
-                 logging_level=logging.ERROR, log_to_driver=False,
-                 object_store_memory=200 * 1024**2)
+                 object_store_memory=200 * 1024**2, **quiet)
     outcomes, pending = {}, {}
     queue = list(todo.items())
     # at most `workers` runs in flight (on a cluster too); without it, a local Ray's cores
     at_once = cfg.workers or (len(queue) if cfg.address else os.cpu_count() or 1)
     bar = tqdm(total=len(todo), unit="run", desc="runs", disable=not cfg.progress,
                mininterval=1.0)
+
+    def collect(ref) -> None:
+        key = pending.pop(ref)
+        outcomes[key] = _outcome(ray, ref, key, cache)
+        bar.update()
+
     try:
-        task = ray.remote(num_cpus=1, max_retries=cfg.retries, retry_exceptions=True)(fn)
+        # max_retries covers system failures only (a dead worker or node); an exception
+        # raised by the run is deterministic, so retrying it would only repeat it
+        task = ray.remote(num_cpus=1, max_retries=cfg.retries, retry_exceptions=False)(fn)
         refs = {k: ray.put(v) for k, v in shared.items()}
         # after ray.init, which sets its own SIGTERM handler; a signal is acted on between
         # waits, never inside Ray's calls or while a finished run is being cached
@@ -144,18 +176,14 @@ def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared:
                     pending[task.remote(**kwargs, **refs)] = key
                 # a timeout, so that a stop request is seen while long runs go on
                 done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-                if not done:
-                    continue
-                key = pending.pop(done[0])
-                try:
-                    result = ray.get(done[0])
-                except ray.exceptions.RayError as exc:  # the task raised, or its process died
-                    outcomes[key] = Outcome(key, None, error=_error_text(exc))
-                else:
-                    cache.put(key, result)
-                    outcomes[key] = Outcome(key, result)
-                bar.update()
+                if done:
+                    collect(done[0])
             if stop:
+                # runs that finished meanwhile are kept too (if complete) before the cancel
+                if pending:
+                    done, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0)
+                    for ref in done:
+                        collect(ref)
                 raise KeyboardInterrupt(f"signal {stop.signum}")
     except KeyboardInterrupt:  # a stop request, or a second Ctrl-C while one is handled
         for ref in pending:
@@ -164,8 +192,23 @@ def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared:
     finally:
         bar.close()
         if started:
+            # worker output travels on its own (log file, node's log monitor, the driver's
+            # log thread) and is dropped at shutdown: time for the last runs' lines
+            time.sleep(LOG_GRACE_S)
             ray.shutdown()
     return outcomes
+
+
+def _outcome(ray, ref, key: str, cache: ResultCache) -> Outcome:
+    """A finished task's outcome; a complete result is cached at once."""
+    try:
+        result = ray.get(ref)
+    except ray.exceptions.RayError as exc:  # the task raised, or its process died past retries
+        return Outcome(key, None, error=_error_text(exc))
+    if result.get("complete") is False:
+        return Outcome(key, None, error=TRUNCATED)
+    cache.put(key, result)
+    return Outcome(key, result)
 
 
 def _error_text(exc) -> str:
@@ -173,4 +216,3 @@ def _error_text(exc) -> str:
     cause = getattr(exc, "cause", None) or exc
     text = str(cause).strip().splitlines()
     return f"{type(cause).__name__}: {text[0] if text else ''}"[:500]
-
