@@ -65,13 +65,16 @@ def compare(scenario: str, duration_s: float, seed: int) -> dict:
         "sumo_only_with_a_vehicle_between": sum(
             bool(partners.get(a, set()) & partners.get(b, set())) for a, b in sumo_only.index),
         "following_only_pairs": len(following_pairs - sumo_pairs),
-        "encounter_types": {e: r["conflicts"]["encounter_type"].value_counts(dropna=False)
-                            .rename(str).to_dict() for e, r in runs.items()},
-        "types_in_both (sumo -> following)": pd.crosstab(
-            types["sumo"].loc[common], types["following"].loc[common]).stack()
-            .rename(lambda k: f"{k[0]} -> {k[1]}").to_dict() if common else None,
-        "following_tet_s_tit_s2": meter.groupby("encounter_type")[["tet_s", "tit_s2"]]
-            .agg(["sum", "median"]).round(3).to_dict(orient="index"),
+        "encounter_types": {e: {str(k): int(n) for k, n in r["conflicts"]["encounter_type"]
+                                .value_counts(dropna=False).items()} for e, r in runs.items()},
+        "types_in_both (sumo -> following)": {
+            f"{a} -> {b}": int(n) for (a, b), n in pd.crosstab(
+                types["sumo"].loc[common], types["following"].loc[common]).stack().items()}
+        if common else None,
+        "following_tet_s_tit_s2": {
+            kind: {f"{c}_{stat}": round(float(group[c].agg(stat)), 3)
+                   for c in ("tet_s", "tit_s2") for stat in ("sum", "median")}
+            for kind, group in meter.groupby("encounter_type")},
     }
 
 
