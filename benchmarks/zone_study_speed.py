@@ -2,7 +2,7 @@
 workers, in one invocation, each from an empty cache (a local Ray started for each, its
 start-up included: what a user waits for). Not a test: timings depend on the machine.
 
-    .venv/bin/python benchmarks/zone_study_speed.py [--seeds 4] [--duration 60] [--workers 1 2]
+    .venv/bin/python benchmarks/zone_study_speed.py [--seeds 4] [--measure 60] [--workers 1 2]
 """
 
 from __future__ import annotations
@@ -17,22 +17,22 @@ import pandas as pd
 from atd3_sumo.cli.sumo_cmd import SHIPPED_POLICY
 from atd3_sumo.studies.ray_runs import ParallelConfig
 from atd3_sumo.studies.zone_placement import StudyConfig, placement_study
-from atd3_sumo.sumo.scenario import load_scenario
+from atd3_sumo.sumo.scenario_files import ScenarioFiles
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", type=Path, default=SHIPPED_POLICY)
     ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--measure", type=float, default=60.0)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     args = ap.parse_args()
-    cfg = StudyConfig(offsets_s=(0.3,), seeds=tuple(range(args.seeds)),
-                      duration_s=args.duration, warmup_s=min(10.0, args.duration / 2))
-    scenario = load_scenario("highway")
+    cfg = StudyConfig(offsets_s=(0.3,), seeds=tuple(range(args.seeds)), warmup_s=60.0,
+                      settle_s=0.0, measured_s=args.measure)
+    scenario = ScenarioFiles.resolve("highway")
     runs = len(cfg.placements_s) * args.seeds
-    print(f"highway, {len(cfg.placements_s)} placements x {args.seeds} seeds = {runs} runs of "
-          f"{args.duration:g} s")
+    print(f"highway, {args.seeds} warm-ups of {cfg.warmup_s:g} s, then {len(cfg.placements_s)} "
+          f"placements x {args.seeds} seeds = {runs} runs of {args.measure:g} s")
     print("| workers | wall time, s | SUMO time per run, s | speed-up vs first |")
     print("|---|---|---|---|")
     results, first = {}, None

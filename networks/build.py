@@ -33,6 +33,10 @@ def build(folder: Path) -> None:
     print(f"built {folder}")
 
 
+FLOWS_END_S = 86400.0
+"""End of the plain configurations' flows, s (a day)."""
+
+
 def write_plain_sumo(folder: Path) -> None:
     """The scenario as a user's own SUMO scenario: default routes (the scenario's learned
     share, learned vehicles of vType 'learned'), a .sumocfg with the settings atd3-sumo runs
@@ -46,8 +50,10 @@ def write_plain_sumo(folder: Path) -> None:
     name = folder.name
     scenario = load_scenario(folder)
     corridor = Corridor.of(scenario)
+    # flows run all day: the configuration's <end> ends a plain run, and a longer run (a zone
+    # study's warm-up and measured time) keeps its demand
     write_demand(scenario, scenario.learned_share, folder / f"{name}.rou.xml",
-                 scenario.duration_s, corridor.edge_length_m)
+                 FLOWS_END_S, corridor.edge_length_m)
     (folder / f"{name}.overlay.json").write_text(
         json.dumps(overlay_of(scenario, corridor), indent=1) + "\n")
     (folder / f"{name}.sumocfg").write_text(f"""<?xml version="1.0" encoding="UTF-8"?>

@@ -36,9 +36,11 @@ counted, not handed to SUMO), so that every decision they would make is in the t
 
 def test_outputs_and_summary(highway_run):
     out, summary, wall = highway_run
-    for name in ("traces.parquet", "fcd.parquet", "ssm.xml", "ssm_conflicts.csv",
+    for name in ("traces.parquet", "fcd.parquet", "ssm_conflicts.csv",
                  "collisions.xml", "collisions.csv", "summary.json"):
         assert (out / name).is_file(), name
+    assert summary["ssm"]["engine"] == "following"  # the flat-memory meter by default
+    assert not (out / "ssm.xml").exists()
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["steps"] == int(DURATION_S / 0.1)
     assert 0 < summary["learned_vehicles"] < summary["vehicles"]

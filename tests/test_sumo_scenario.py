@@ -36,7 +36,7 @@ def test_shipped_scenarios_load(name):
 def test_highway_is_first_class_data(policy):
     import sumolib
 
-    from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S
+    from atd3_sumo.studies.zone_placement import STUDY_OFFSETS_S
 
     s = load_scenario("highway")
     corridor = Corridor.of(s)
@@ -54,7 +54,7 @@ def test_highway_is_first_class_data(policy):
     z = s.zones[0]
     assert s.hotspot.position_m - z.end_m == pytest.approx(0.3 * z.speed_mps, abs=0.01)
     # ... and every placement of the zone study stays clear of the ad
-    assert z.end_m - max(DEFAULT_OFFSETS_S) * z.speed_mps - z.length_m > s.ad_segments[0].end_m
+    assert z.end_m - max(STUDY_OFFSETS_S) * z.speed_mps - z.length_m > s.ad_segments[0].end_m
     # NGSIM's regime: no lane lets a learned driver (who keeps to the limit) leave the
     # speed range it was trained on, and the zone speed lies inside it too
     top = policy.envelope.high[0]

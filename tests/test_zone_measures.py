@@ -1,4 +1,5 @@
-"""Zone-study measures and statistics on tiny hand-made inputs (no SUMO)."""
+"""Zone-study measures on tiny hand-made inputs (no SUMO; the statistics are
+tests/test_paired_stats.py's)."""
 
 from __future__ import annotations
 
@@ -8,29 +9,21 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from atd3_sumo.envelope import TrainingEnvelope
-from atd3_sumo.studies.paired_stats import (
-    BETTER,
-    NO_DIFFERENCE,
-    UNDETERMINED,
-    WORSE,
-    BootstrapConfig,
-    mean_ci,
-    paired_difference,
-    verdict,
-)
 from atd3_sumo.studies.zone_measures import (
     ConflictThresholds,
     Sites,
+    SumoMeasurements,
     Window,
     conflict_counts,
-    crossing_times_s,
     hotspot_driving,
     learned_driving,
     min_ttc_s,
+    network_occupancy,
     run_measures,
     section_travel,
     throughput_veh_per_h,
+    time_exposed,
+    trip_delay,
     vehicle_km,
 )
 
@@ -67,19 +60,36 @@ CONFLICTS = pd.DataFrame(
 def test_conflicts_per_vehicle_km_and_hour_by_hand():
     fcd = _fcd({"a": _steady(25.0), "b": _steady(15.0)})  # 0 .. 99.9 s
     w = Window(20.0, 100.0)
-    # 800 steps inside the window at 25 + 15 m/s, 0.1 s each: 3.2 km
-    assert vehicle_km(fcd, w, DT) == pytest.approx(3.2)
+    # 80 s on the road at 25 and at 15 m/s: 3.2 km, as SUMO's edge data gives it
+    edges = pd.DataFrame({"edge": ["e1", "e2"], "sampled_s": [80.0, 80.0],
+                          "speed_mps": [25.0, 15.0]})
+    assert vehicle_km(edges) == pytest.approx(3.2)
     counts = conflict_counts(CONFLICTS, w, ConflictThresholds())
     assert counts == {"ttc": 2, "drac": 2, "pet": 1, "any": 4, "ssam_ttc": 1, "ssam_pet": 2}
     assert min_ttc_s(CONFLICTS, w) == 1.2
     empty = pd.DataFrame({"time_s": [], "collider": [], "victim": []})
-    trace = pd.DataFrame({"time_s": [], "control": [], "chainage_m": [], "speed_mps": []})
-    m = run_measures(fcd, CONFLICTS, empty, trace, SITES, w, ConflictThresholds(), 10, None, DT)
+    trace = pd.DataFrame({"time_s": [], "control": [], "reason": [], "chainage_m": [],
+                          "speed_mps": []})
+    none = SumoMeasurements(
+        e1=pd.DataFrame({"begin_s": [], "end_s": [], "vehicles": []}),
+        e3=pd.DataFrame({"begin_s": [], "end_s": [], "vehicles": [], "mean_travel_time_s": [],
+                         "mean_time_loss_s": []}), edges=edges,
+        trips=pd.DataFrame({"arrival_s": [], "time_loss_s": [], "depart_delay_s": []}),
+        occupancy=pd.DataFrame({"time_s": [], "running": [], "waiting": []}))
+    m = run_measures(fcd, CONFLICTS, empty, trace, none, SITES, w, ConflictThresholds(), 10)
     assert m["any_conflicts"] == 4
     assert m["any_conflicts_per_1e6_veh_km"] == pytest.approx(4 / 3.2 * 1e6)
     assert m["any_conflicts_per_h"] == pytest.approx(4 / (80 / 3600))
     assert m["ssam_pet_conflicts_per_1e6_veh_km"] == pytest.approx(2 / 3.2 * 1e6)
-    assert m["collisions"] == 0 and math.isnan(m["envelope_inside_share"])
+    assert m["collisions"] == 0 and math.isnan(m["learned_control_share"])
+    assert math.isnan(m["tet_s"])  # SUMO's device measures no TET
+    assert math.isnan(m["throughput_veh_per_h"]) and m["section_vehicles"] == 0
+
+
+def test_tet_and_tit_sum_the_conflicts_inside_the_window():
+    c = CONFLICTS.assign(tet_s=[9.0, 1.0, 0.0, 2.5, 0.0, 0.0, 7.0],
+                         tit_s2=[9.0, 0.5, 0.0, 2.0, 0.0, 0.0, 7.0])
+    assert time_exposed(c, Window(20.0, 100.0)) == {"tet_s": 3.5, "tit_s2": 2.5}
 
 
 def test_thresholds_come_from_the_config():
@@ -92,21 +102,37 @@ def test_thresholds_come_from_the_config():
         Window(60.0, 30.0)
 
 
-def test_travel_time_delay_and_throughput():
-    ramp_t = np.round(np.arange(300) * DT, 6)
-    ramp_x = np.where(ramp_t < 5.0, np.nan, 300.0 + 20.0 * (ramp_t - 5.0))  # joins at 300 m
-    fcd = _fcd({"fast": _steady(20.0), "slow": _steady(10.0),
-                "ramp": (ramp_t, ramp_x, np.full(300, 20.0))})
-    crossing = crossing_times_s(fcd, 500.0)
-    assert crossing["fast"] == pytest.approx(25.0) and crossing["slow"] == pytest.approx(50.0)
-    assert crossing["ramp"] == pytest.approx(15.0)
-    assert "ramp" not in crossing_times_s(fcd, 100.0)  # it never drove the section's start
-    w = Window(0.0, 40.0)
-    travel = section_travel(fcd, SITES, w)
-    # only 'fast' drove 100 -> 500 m and left inside the window: 20 s, 16 s at 25 m/s
-    assert travel == {"section_vehicles": 1, "mean_travel_time_s": pytest.approx(20.0),
-                      "mean_delay_s": pytest.approx(4.0)}
-    assert throughput_veh_per_h(fcd, 500.0, w) == pytest.approx(2 / (40 / 3600))
+def test_detectors_trips_and_occupancy_inside_the_window():
+    w = Window(60.0, 180.0)
+    e1 = pd.DataFrame({"begin_s": [0.0, 60, 60, 120, 120, 180],
+                       "end_s": [60.0, 120, 120, 180, 180, 240],
+                       "detector": ["l0", "l0", "l1", "l0", "l1", "l0"],
+                       "vehicles": [99.0, 10, 5, 20, 5, 99]})
+    # 40 vehicles over both lanes in the two minutes inside the window
+    assert throughput_veh_per_h(e1, w) == pytest.approx(40 / (120 / 3600))
+    e3 = pd.DataFrame({"begin_s": [60.0, 120.0], "end_s": [120.0, 180.0],
+                       "vehicles": [10.0, 30.0], "mean_travel_time_s": [20.0, 24.0],
+                       "mean_time_loss_s": [2.0, 6.0]})
+    travel = section_travel(e3, SITES, w)
+    # weighted by the vehicles that left: (10·20 + 30·24) / 40 = 23 s; free: 400 m / 25 m/s
+    assert travel == {"section_vehicles": 40, "mean_travel_time_s": pytest.approx(23.0),
+                      "mean_time_loss_s": pytest.approx(5.0),
+                      "mean_delay_s": pytest.approx(23.0 - 16.0)}
+    trips = pd.DataFrame({"arrival_s": [50.0, 70.0, 100.0, NAN, 190.0],
+                          "time_loss_s": [1.0, 4.0, 6.0, 50.0, 1.0],
+                          "depart_delay_s": [0.0, 2.0, 0.0, 3.0, 0.0]})
+    occupancy = pd.DataFrame({"time_s": [50.0, 60, 100, 140, 179, 180],
+                              "running": [80.0, 90, 100, 110, 120, 130],
+                              "waiting": [0.0, 0, 2, 4, 6, 9]})
+    d = trip_delay(trips, occupancy, w)
+    # the trips ending inside: 4 + 2 and 6 + 0 s; the one still driving has no arrival yet
+    assert d == {"trips_ended": 2, "trip_delay_s": pytest.approx(6.0),
+                 "insertion_backlog_veh": pytest.approx(3.0),
+                 "insertion_backlog_at_end_veh": 9.0}
+    occ = network_occupancy(occupancy, w)
+    # first third [60, 100): 90; last third [140, 180): 110 and 120
+    assert occ["running_veh"] == pytest.approx(105.0)
+    assert occ["running_drift"] == pytest.approx((115.0 - 90.0) / 105.0)
 
 
 def test_hard_braking_counts_events_inside_the_hotspot():
@@ -129,45 +155,22 @@ def test_hard_braking_counts_events_inside_the_hotspot():
     assert later["hotspot_hard_brakings"] == 1
 
 
-def test_learned_attention_and_training_envelope():
-    env = TrainingEnvelope.fit(np.array([[v, dv, g] for v in (5.0, 10.0, 15.0)
-                                         for dv in (-1.0, 0.0, 1.0) for g in (10.0, 20.0)]),
-                               bound_percentiles=(0.0, 100.0))
-    beta = np.full((4, 10), 0.1)
+def test_learned_attention_and_control_share():
+    beta = np.full((5, 10), 0.1)
     beta[0] = [0, 0, 0, 0, 0, 0, 0, 0.2, 0.3, 0.5]
     trace = pd.DataFrame({
-        "time_s": [1.0, 1.0, 2.0, 3.0], "control": ["learned", "learned", "sumo", "learned"],
-        "chainage_m": [350.0, 200.0, 350.0, 600.0], "speed_mps": [10.0, 25.0, 10.0, 12.0],
-        "dv_mps": [0.0, 0.0, 0.0, 0.5], "gap_m": [15.0, 15.0, 15.0, 12.0],
-        "attention_entropy": [0.5, 2.0, np.nan, 2.3],
+        "time_s": [1.0, 1.0, 2.0, 3.0, 20.0],
+        "control": ["learned", "learned", "sumo", "sumo", "sumo"],
+        "reason": ["", "speed_limit", "no_leader", "lane_end", "no_leader"],
+        "chainage_m": [350.0, 200.0, 350.0, 600.0, 350.0],
+        "speed_mps": [10.0, 25.0, 10.0, 12.0, 5.0],
+        "attention_entropy": [0.5, 2.0, np.nan, np.nan, np.nan],
         **{f"beta_{j + 1}": beta[:, j] for j in range(10)}})
-    d = learned_driving(trace, SITES, Window(0.0, 10.0), 10, env, DT)
+    d = learned_driving(trace, SITES, Window(0.0, 10.0), 10)
     assert d["hotspot_learned_decisions"] == 1 and d["hotspot_last3_mass"] == pytest.approx(1.0)
     assert d["hotspot_entropy_nats"] == 0.5
-    assert d["learned_decisions"] == 3
-    assert d["envelope_inside_share"] == pytest.approx(2 / 3)  # 25 m/s is outside
-    assert d["learned_veh_km"] == pytest.approx((10 + 25 + 12) * DT / 1000)
-    assert d["envelope_inside_veh_km"] == pytest.approx((10 + 12) * DT / 1000)
-
-
-def test_bootstrap_intervals_and_verdicts():
-    boot = BootstrapConfig(resamples=2000)
-    x = np.array([1.0, 2.0, 3.0, 4.0, 10.0])
-    e = mean_ci(x, boot)
-    assert e.mean == 4.0 and 1.0 <= e.lo < 4.0 < e.hi <= 10.0 and e.n == 5
-    assert mean_ci(x, boot) == e  # a fixed generator: reproducible
-    assert mean_ci([2.0, 2.0, np.nan], boot).lo == 2.0  # NaN dropped, no spread
-    single = mean_ci([3.0], boot)
-    assert single.mean == 3.0 and math.isnan(single.lo)
-    # paired: a constant shift is detected whatever the spread between seeds
-    ref = np.array([0.0, 100.0, 5.0, 50.0])
-    d = paired_difference(ref + 1.0, ref, boot)
-    assert (d.mean, d.lo, d.hi) == (1.0, 1.0, 1.0)
-    assert verdict(d, lower_is_better=True) == WORSE
-    assert verdict(d, lower_is_better=False) == BETTER
-    assert verdict(d, lower_is_better=None) == "higher"
-    noisy = paired_difference(ref + np.array([1.0, -1.0, 2.0, -2.0]), ref, boot)
-    assert verdict(noisy, True) == NO_DIFFERENCE
-    assert verdict(mean_ci([1.0], boot), True) == UNDETERMINED
-    with pytest.raises(ValueError, match="shape"):
-        paired_difference([1.0, 2.0], [1.0], boot)
+    # 4 learned vehicle-steps inside the window, 2 under learned control (an intervention
+    # such as the speed limit keeps the step learned); the others by hand-over reason
+    assert d["learned_vehicle_steps"] == 4 and d["learned_control_share"] == 0.5
+    assert d["handover_no_leader_share"] == 0.25 and d["handover_lane_end_share"] == 0.25
+    assert d["handover_warmup_share"] == 0.0

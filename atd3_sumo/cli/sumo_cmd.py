@@ -12,7 +12,6 @@ from atd3_sumo.cli import options
 from atd3_sumo.shipped import POLICY_PATH as SHIPPED_POLICY
 from atd3_sumo.sumo.controller import ENVELOPE_MODES
 from atd3_sumo.sumo.runner import SSM_ENGINES, SSMConfig
-from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S
 
 DEMO_SCENARIO = "highway"
 
@@ -44,10 +43,10 @@ def _common(p: argparse.ArgumentParser) -> None:
                    "%(default)g; with SUMO's device a shorter one holds less memory in long "
                    "congested runs)")
     p.add_argument("--ssm-engine", choices=SSM_ENGINES, default=SSMConfig.engine,
-                   help="who measures conflicts: 'sumo' (SUMO's SSM device: following, "
-                   "merging and crossing conflicts with PET; its memory grows with every "
-                   "encounter's history) or 'following' (car-following TTC and DRAC of leader "
-                   "pairs, in memory that does not grow: for long runs; no PET) "
+                   help="who measures conflicts: 'following' (following, merging and "
+                   "lane-change conflicts, TTC, DRAC, TET and TIT, in memory that does not "
+                   "grow; no PET) or 'sumo' (SUMO's SSM device: crossing conflicts and PET "
+                   "too; its memory grows with every encounter's history) "
                    "(default %(default)s)")
     p.add_argument("--no-ssm", action="store_true", help="no conflicts measured (far less "
                    "memory in long congested runs with SUMO's device)")
@@ -151,19 +150,23 @@ def _positive(text: str) -> float:
 def cmd_zones(args) -> int:
     from atd3_sumo.studies.ray_runs import ParallelConfig
     from atd3_sumo.studies.zone_placement import StudyConfig, placement_study
-    from atd3_sumo.sumo.scenario import load_scenario
+    from atd3_sumo.sumo.scenario_files import ScenarioFiles
 
-    if args.seeds < 1:
-        raise ValueError(f"--seeds must be at least 1, got {args.seeds}")
+    defaults = StudyConfig()
     cfg = StudyConfig(offsets_s=tuple(args.offsets), seeds=tuple(range(args.seeds)),
                       demand_scales=tuple(args.demand_scale), shares=tuple(args.shares),
-                      duration_s=args.duration, warmup_s=args.warmup,
-                      keep_outputs=args.keep_outputs)
+                      warmup_s=args.warmup, settle_s=args.settle, measured_s=args.measure,
+                      ssm=SSMConfig(engine=args.ssm_engine) if args.ssm_engine
+                      else defaults.ssm, keep_outputs=args.keep_outputs)
     parallel = ParallelConfig(workers=args.workers, address=args.address,
                               progress=not args.no_progress)
     policy = Path(args.policy) if args.policy else SHIPPED_POLICY
+    scenario = ScenarioFiles.resolve(args.scenario, args.overlay)
+    if scenario.overlay is None:
+        raise ValueError(f"{scenario.config}: a zone study needs --overlay OVERLAY.json "
+                         "naming the corridor, the hotspot and the zone to move")
     try:
-        result = placement_study(load_scenario(args.scenario), policy, args.out, cfg, parallel)
+        result = placement_study(scenario, policy, args.out, cfg, parallel)
     except KeyboardInterrupt:
         print(f"atd3-sumo zones: interrupted; finished runs are kept in "
               f"{Path(args.out) / 'runs'}: run the same command again to resume",
@@ -171,8 +174,8 @@ def cmd_zones(args) -> int:
         return 130
     md = (result.out_dir / "summary.md").read_text()
     print(md)
-    print(f"{result.executed} runs executed, {len(result.runs) - result.executed} from the "
-          f"cache; report in {result.out_dir}")
+    print(f"{result.executed} runs executed (warm-ups included), the others from the cache; "
+          f"report in {result.out_dir}")
     if len(result.failed):
         print(f"atd3-sumo zones: {len(result.failed)} runs failed (listed in summary.md); "
               "run the same command again to retry them", file=sys.stderr)
@@ -208,28 +211,42 @@ def register(subparsers) -> None:
     _add_demand_scale(p)
     p.set_defaults(func=cmd_demo)
 
+    from atd3_sumo.studies.zone_placement import StudyConfig
+
+    study = StudyConfig()
     p = subparsers.add_parser("zones", help="deceleration-zone placement study upstream of "
                               "the scenario's hotspot (parallel SUMO runs on Ray)")
-    p.add_argument("scenario", help="scenario with a hotspot and a zone (e.g. highway)")
+    p.add_argument("scenario", help="your SUMO configuration (.sumocfg, or any file sumo -c "
+                   "reads) with --overlay, or a shipped scenario name (highway)")
+    p.add_argument("--overlay", help="JSON file naming the corridor, the hotspot and the zone "
+                   "to move (its length and speed), placed by edge or lane and position "
+                   "(a shipped scenario: its own)")
     p.add_argument("--out", required=True, help="output folder: the report, and the cache of "
-                   "finished runs under runs/ (a rerun resumes from it)")
+                   "finished runs under runs/ and states/ (a rerun resumes from it)")
     p.add_argument("--offsets", type=options.non_negative_float, nargs="+",
-                   default=list(DEFAULT_OFFSETS_S),
+                   default=list(study.offsets_s),
                    help="zone end before the hotspot, seconds of driving at the zone speed "
-                   "(default 0.3 1 2 3 5 7.5 10; no zone and the paper's 0.3 are always run)")
-    p.add_argument("--seeds", type=options.positive_int, default=10,
-                   help="seeds 0..N-1, each run in every "
-                   "placement (default 10)")
+                   f"(default {' '.join(f'{o:g}' for o in study.offsets_s)}; no zone and the "
+                   "paper's 0.3 are always run)")
+    p.add_argument("--seeds", type=options.positive_int, default=len(study.seeds),
+                   help=f"seeds 0..N-1, each run in every placement (default "
+                   f"{len(study.seeds)})")
     p.add_argument("--demand-scale", type=options.positive_float, nargs="+", default=[1.0],
-                   help="factors on every flow (default 1.0)")
-    p.add_argument("--shares", type=options.share, nargs="+", default=[0.2],
-                   help="shares of learned drivers (default 0.2)")
-    p.add_argument("--duration", type=options.positive_float, default=180.0,
-                   help="simulated seconds per run, "
-                   "warm-up included (default 180)")
-    p.add_argument("--warmup", type=options.non_negative_float, default=60.0,
-                   help="seconds dropped from every "
-                   "measure at the start of each run (default 60)")
+                   help="factors on the demand, SUMO's --scale (default 1.0)")
+    p.add_argument("--shares", type=options.share, nargs="+", default=list(study.shares),
+                   help="shares of learned drivers, 0 = SUMO's drivers only (default "
+                   f"{' '.join(f'{s:g}' for s in study.shares)})")
+    p.add_argument("--warmup", type=options.positive_float, default=study.warmup_s,
+                   help="simulated seconds from the configuration's begin, without a zone, "
+                   "before the saved state every placement of a seed starts from (default "
+                   f"{study.warmup_s:g})")
+    p.add_argument("--settle", type=options.non_negative_float, default=study.settle_s,
+                   help="seconds dropped after that start, as the zone takes effect (default "
+                   f"{study.settle_s:g})")
+    p.add_argument("--measure", type=options.positive_float, default=study.measured_s,
+                   help=f"seconds measured per run (default {study.measured_s:g})")
+    p.add_argument("--ssm-engine", choices=SSM_ENGINES, help="who measures conflicts "
+                   f"(default {study.ssm.engine})")
     p.add_argument("--workers", type=options.positive_int,
                    help="runs at once on a local Ray (default: the "
                    "number of cores)")

@@ -27,6 +27,7 @@ import logging
 import os
 import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -109,12 +110,14 @@ class ResultCache:
 
 
 def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,
-            shared: dict | None = None) -> list[Outcome]:
+            shared: dict | None = None, desc: str = "runs") -> list[Outcome]:
     """``fn(**jobs[key], **shared)`` for every key not in the cache, each a Ray task;
     returns one outcome per job, in the order of ``jobs``. ``shared`` values (e.g. a
     policy) are put into Ray's object store once. A result with ``"complete": False`` is
     a failed outcome, never cached. Ctrl-C or SIGTERM cancels the runs still going and
-    raises KeyboardInterrupt; finished runs stay cached."""
+    raises KeyboardInterrupt; finished runs stay cached. ``desc`` labels the progress
+    bar. Ray is started for the call (and shut down after) unless it already runs, e.g.
+    inside :func:`ray_session`."""
     outcomes: dict[str, Outcome] = {}
     todo = {}
     for key, kwargs in jobs.items():
@@ -124,8 +127,35 @@ def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,
         else:
             outcomes[key] = Outcome(key, result, cached=True)
     if todo:
-        outcomes |= _run_on_ray(fn, todo, cache, cfg, shared or {})
+        with ray_session(cfg) as ray:
+            outcomes |= _run_on_ray(ray, fn, todo, cache, cfg, shared or {}, desc)
     return [outcomes[k] for k in jobs]
+
+
+@contextmanager
+def ray_session(cfg: ParallelConfig):
+    """Ray for the block: a running one as it is; else a local one (``cfg.workers`` CPUs)
+    or the cluster at ``cfg.address``, shut down at the end (so that several stages of a
+    study share one start-up)."""
+    ray = require_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    # log_to_driver: the workers' stdout/stderr reach the driver; logging_level: Ray's own
+    # messages do not, below ERROR
+    quiet = dict(logging_level=logging.ERROR, log_to_driver=True, runtime_env=cfg.runtime_env)
+    if cfg.address:
+        ray.init(address=cfg.address, **quiet)
+    else:
+        ray.init(num_cpus=cfg.workers or os.cpu_count(), include_dashboard=False,
+                 object_store_memory=200 * 1024**2, **quiet)
+    try:
+        yield ray
+    finally:
+        # worker output travels on its own (log file, node's log monitor, the driver's log
+        # thread) and is dropped at shutdown: time for the last runs' lines
+        time.sleep(LOG_GRACE_S)
+        ray.shutdown()
 
 
 LOG_GRACE_S = 1.0
@@ -137,24 +167,15 @@ TRUNCATED = ("truncated: the run returned complete=False (cut short, e.g. stoppe
 """The error of a run whose result says it is not complete."""
 
 
-def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared: dict):
+def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared: dict,
+                desc: str):
     from tqdm import tqdm
 
-    ray = require_ray()
-    started = not ray.is_initialized()
-    # log_to_driver: the workers' stdout/stderr reach the driver; logging_level: Ray's own
-    # messages do not, below ERROR
-    quiet = dict(logging_level=logging.ERROR, log_to_driver=True, runtime_env=cfg.runtime_env)
-    if started and cfg.address:
-        ray.init(address=cfg.address, **quiet)
-    elif started:
-        ray.init(num_cpus=cfg.workers or os.cpu_count(), include_dashboard=False,
-                 object_store_memory=200 * 1024**2, **quiet)
     outcomes, pending = {}, {}
     queue = list(todo.items())
     # at most `workers` runs in flight (on a cluster too); without it, a local Ray's cores
     at_once = cfg.workers or (len(queue) if cfg.address else os.cpu_count() or 1)
-    bar = tqdm(total=len(todo), unit="run", desc="runs", disable=not cfg.progress,
+    bar = tqdm(total=len(todo), unit="run", desc=desc, disable=not cfg.progress,
                mininterval=1.0)
 
     def collect(ref) -> None:
@@ -191,11 +212,6 @@ def _run_on_ray(fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared:
         raise
     finally:
         bar.close()
-        if started:
-            # worker output travels on its own (log file, node's log monitor, the driver's
-            # log thread) and is dropped at shutdown: time for the last runs' lines
-            time.sleep(LOG_GRACE_S)
-            ray.shutdown()
     return outcomes
 
 

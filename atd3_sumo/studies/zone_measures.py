@@ -8,10 +8,17 @@ Pure functions over small tables in SI units, so that each can be checked by han
   :func:`atd3_sumo.sumo.ssm.read_ssm_conflicts`): begin_s, min_ttc_s, max_drac_mps2,
   pet_s (NaN where SUMO gave no value);
 - ``collisions``: time_s, collider, victim (``collisions.csv``);
-- ``trace``: the learned drivers' ``traces.parquet``.
+- ``trace``: the learned drivers' ``traces.parquet``;
+- SUMO's own measurements (:mod:`atd3_sumo.sumo.measurement_outputs`): ``e1`` (vehicles
+  past the hotspot's end), ``e3`` (travel time and time loss over the section), ``edges``
+  (distance driven per edge over the window), ``trips`` (tripinfo) and ``occupancy``
+  (summary output: vehicles running and waiting).
+
+``fcd`` may hold the hotspot's edges only (what the hotspot measures read).
 
 Every measure counts only what happens inside the measurement window (the run after its
-warm-up): a conflict by its begin time, a passage by the time it crosses its line.
+warm-up and settling time): a conflict by its begin time, a trip by its arrival, a
+detector interval when it lies inside the window.
 """
 
 from __future__ import annotations
@@ -22,9 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from atd3_sumo.observation import FEATURES
 from atd3_sumo.sumo.ssm import SSAM_PET_S, SSAM_TTC_S
-from atd3_sumo.sumo.traces import attention_at
+from atd3_sumo.sumo.traces import HANDOVER_REASONS, attention_at
 
 HARD_BRAKING_MPS2 = -3.0
 """A deceleration stronger than this is hard braking, m/s²."""
@@ -105,10 +111,10 @@ def fcd_frame(raw: pd.DataFrame, edge_start_m: dict) -> pd.DataFrame:
     })
 
 
-def vehicle_km(fcd: pd.DataFrame, window: Window, dt_s: float) -> float:
-    """Distance driven by all vehicles inside the window, km (speed × step summed)."""
-    inside = window.holds(fcd["time_s"])
-    return float(fcd["speed_mps"].to_numpy()[inside].sum() * dt_s / 1000.0)
+def vehicle_km(edges: pd.DataFrame) -> float:
+    """Distance driven on every edge over the window (SUMO's edge data, which covers it
+    exactly), km."""
+    return float((edges["speed_mps"] * edges["sampled_s"]).sum() / 1000.0)
 
 
 def conflict_counts(conflicts: pd.DataFrame, window: Window,
@@ -122,6 +128,18 @@ def conflict_counts(conflicts: pd.DataFrame, window: Window,
     counts = {k: int(m.sum()) for k, m in {**by, **ssam}.items()}
     counts["any"] = int((by["ttc"] | by["drac"] | by["pet"]).sum())
     return counts
+
+
+def time_exposed(conflicts: pd.DataFrame, window: Window) -> dict:
+    """Time-exposed and time-integrated TTC (TET, s; TIT, s²; Minderhoud & Bovy 2001) of
+    the conflicts that begin inside the window, summed (NaN when the engine does not
+    measure them: SUMO's SSM device)."""
+    out = {}
+    for col, key in (("tet_s", "tet_s"), ("tit_s2", "tit_s2")):
+        values = conflicts[col].to_numpy(float)[window.holds(conflicts["begin_s"])] \
+            if col in conflicts else np.array([math.nan])
+        out[key] = float(values.sum()) if np.isfinite(values).all() else math.nan
+    return out
 
 
 def min_ttc_s(conflicts: pd.DataFrame, window: Window) -> float:
@@ -154,36 +172,71 @@ def _by_vehicle(fcd: pd.DataFrame) -> tuple[pd.DataFrame, np.ndarray]:
     return f, same
 
 
-def crossing_times_s(fcd: pd.DataFrame, x_m: float) -> pd.Series:
-    """When each vehicle first reaches chainage ``x_m``, s, interpolated between its two
-    rows around it (vehicle -> time); vehicles that never cross from upstream are absent."""
-    f, same = _by_vehicle(fcd)
-    x, t = f["chainage_m"].to_numpy(float), f["time_s"].to_numpy(float)
-    x0, t0 = np.roll(x, 1), np.roll(t, 1)
-    with np.errstate(invalid="ignore"):
-        hit = same & (x0 < x_m) & (x >= x_m)
-    frac = (x_m - x0[hit]) / (x[hit] - x0[hit])
-    times = pd.Series(t0[hit] + frac * (t[hit] - t0[hit]), index=f["vehicle"].to_numpy()[hit])
-    return times.groupby(level=0).first()
+def _inside(intervals: pd.DataFrame, window: Window) -> pd.DataFrame:
+    """Detector intervals that lie wholly inside the window."""
+    eps = 1e-6
+    return intervals[(intervals["begin_s"] >= window.start_s - eps)
+                     & (intervals["end_s"] <= window.end_s + eps)]
 
 
-def section_travel(fcd: pd.DataFrame, sites: Sites, window: Window) -> dict:
-    """Vehicles that drove the whole section and left it inside the window: how many,
-    their mean travel time and mean delay (travel time − length / free speed), s."""
-    t_in = crossing_times_s(fcd, sites.section_start_m)
-    t_out = crossing_times_s(fcd, sites.hotspot_end_m)
-    both = t_in.index.intersection(t_out.index)
-    t_out = t_out[both]
-    tt = (t_out - t_in[both])[window.holds(t_out)]
+def throughput_veh_per_h(e1: pd.DataFrame, window: Window) -> float:
+    """Vehicles past the induction loops (every lane of the line) inside the window, per
+    hour of the intervals counted (NaN without one)."""
+    e1 = _inside(e1, window)
+    if e1.empty:
+        return math.nan
+    hours = (e1["end_s"].max() - e1["begin_s"].min()) / 3600.0
+    return float(e1["vehicles"].sum() / hours)
+
+
+def section_travel(e3: pd.DataFrame, sites: Sites, window: Window) -> dict:
+    """SUMO's section detector inside the window: vehicles that drove the section, their
+    mean travel time and time loss (SUMO's: time lost against each vehicle's own desired
+    speed), and the delay against the free speed (travel time − length / free speed), s."""
+    e3 = _inside(e3, window)
+    e3 = e3[e3["vehicles"] > 0]
+    n = float(e3["vehicles"].sum())
+    if n == 0:
+        return {"section_vehicles": 0, "mean_travel_time_s": math.nan,
+                "mean_time_loss_s": math.nan, "mean_delay_s": math.nan}
+    w = e3["vehicles"] / n
+    travel = float((e3["mean_travel_time_s"] * w).sum())
     free_s = (sites.hotspot_end_m - sites.section_start_m) / sites.free_speed_mps
-    mean = float(tt.mean()) if len(tt) else math.nan
-    return {"section_vehicles": int(len(tt)), "mean_travel_time_s": mean,
-            "mean_delay_s": mean - free_s}
+    return {"section_vehicles": int(n), "mean_travel_time_s": travel,
+            "mean_time_loss_s": float((e3["mean_time_loss_s"] * w).sum()),
+            "mean_delay_s": travel - free_s}
 
 
-def throughput_veh_per_h(fcd: pd.DataFrame, x_m: float, window: Window) -> float:
-    """Vehicles crossing chainage ``x_m`` inside the window, per hour."""
-    return float(window.holds(crossing_times_s(fcd, x_m)).sum() / window.hours)
+def trip_delay(trips: pd.DataFrame, occupancy: pd.DataFrame, window: Window) -> dict:
+    """Trips that ended inside the window: how many, their mean delay (SUMO's ``timeLoss``
+    + ``departDelay``, s, so time spent waiting to be inserted counts); and from the summary
+    output the mean number of vehicles waiting to be inserted (the backlog of those not yet
+    on the road, whose delay no tripinfo holds yet)."""
+    done = trips[window.holds(trips["arrival_s"].fillna(-math.inf))]
+    delay = done["time_loss_s"] + done["depart_delay_s"]
+    occ = occupancy[window.holds(occupancy["time_s"])]
+    return {"trips_ended": int(len(done)),
+            "trip_delay_s": float(delay.mean()) if len(done) else math.nan,
+            "insertion_backlog_veh": float(occ["waiting"].mean()) if len(occ) else math.nan,
+            "insertion_backlog_at_end_veh": float(occupancy["waiting"].iloc[-1])
+            if len(occupancy) else math.nan}
+
+
+def network_occupancy(occupancy: pd.DataFrame, window: Window) -> dict:
+    """Vehicles on the road inside the window: their mean, and the drift (mean over the
+    window's last third − mean over its first third, relative to the mean; near 0 when the
+    run is stationary)."""
+    occ = occupancy[window.holds(occupancy["time_s"])]
+    if occ.empty:
+        return {"running_veh": math.nan, "running_drift": math.nan}
+    third = (window.end_s - window.start_s) / 3.0
+    t, running = occ["time_s"].to_numpy(float), occ["running"].to_numpy(float)
+    first = running[t < window.start_s + third]
+    last = running[t >= window.end_s - third]
+    mean = float(running.mean())
+    drift = (last.mean() - first.mean()) / mean if len(first) and len(last) and mean > 0 \
+        else math.nan
+    return {"running_veh": mean, "running_drift": float(drift)}
 
 
 def hotspot_driving(fcd: pd.DataFrame, sites: Sites, window: Window,
@@ -210,24 +263,23 @@ def hotspot_driving(fcd: pd.DataFrame, sites: Sites, window: Window,
             else math.nan}
 
 
-def learned_driving(trace: pd.DataFrame, sites: Sites, window: Window, history_steps: int,
-                    envelope, dt_s: float) -> dict:
-    """The learned decisions inside the window: their attention at the hotspot (mass on the
-    last 3 steps, entropy), and how many of them, and of their vehicle-km, lie inside the
-    policy's training envelope (NaN without one)."""
+def learned_driving(trace: pd.DataFrame, sites: Sites, window: Window,
+                    history_steps: int) -> dict:
+    """The learned drivers inside the window: their attention at the hotspot (mass on the
+    last 3 steps, entropy), and the share of their vehicle-steps under learned control,
+    with SUMO's steps by hand-over reason (shares of all learned vehicle-steps)."""
     tr = trace[window.holds(trace["time_s"])]
     att = attention_at(tr, sites.hotspot_start_m, sites.hotspot_end_m, history_steps)
-    learned = tr[tr["control"] == "learned"]
-    km = learned["speed_mps"].to_numpy(float) * dt_s / 1000.0
+    learned = tr["control"].to_numpy() == "learned"
     out = {"hotspot_learned_decisions": att["decisions"],
            "hotspot_last3_mass": _nan(att["mean_last3_mass"]),
            "hotspot_entropy_nats": _nan(att["mean_entropy"]),
-           "learned_decisions": int(len(learned)), "learned_veh_km": float(km.sum()),
-           "envelope_inside_share": math.nan, "envelope_inside_veh_km": math.nan}
-    if envelope is not None and len(learned):
-        inside = envelope.contains(learned[list(FEATURES)].to_numpy(float))
-        out["envelope_inside_share"] = float(inside.mean())
-        out["envelope_inside_veh_km"] = float(km[inside].sum())
+           "learned_vehicle_steps": int(len(tr)),
+           "learned_control_share": float(learned.mean()) if len(tr) else math.nan}
+    reasons = tr.loc[~learned, "reason"].value_counts()
+    for reason in HANDOVER_REASONS:
+        out[f"handover_{reason}_share"] = float(reasons.get(reason, 0) / len(tr)) \
+            if len(tr) else math.nan
     return out
 
 
@@ -235,22 +287,44 @@ def _nan(value) -> float:
     return math.nan if value is None else float(value)
 
 
+@dataclass(frozen=True)
+class SumoMeasurements:
+    """SUMO's own measurement outputs of one run, as tables
+    (:mod:`atd3_sumo.sumo.measurement_outputs`)."""
+
+    e1: pd.DataFrame
+    """Induction loops at the hotspot's end."""
+    e3: pd.DataFrame
+    """The section detector."""
+    edges: pd.DataFrame
+    """Edge data over the window."""
+    trips: pd.DataFrame
+    """Tripinfo, unfinished trips included."""
+    occupancy: pd.DataFrame
+    """Summary output: vehicles running and waiting."""
+
+
 def run_measures(fcd: pd.DataFrame, conflicts: pd.DataFrame, collisions: pd.DataFrame,
-                 trace: pd.DataFrame, sites: Sites, window: Window, th: ConflictThresholds,
-                 history_steps: int, envelope, dt_s: float) -> dict:
+                 trace: pd.DataFrame, measured: SumoMeasurements, sites: Sites,
+                 window: Window, th: ConflictThresholds, history_steps: int) -> dict:
     """Every measure of one run, as a flat dict (counts, rates per 10⁶ veh-km and per hour,
-    SI units)."""
-    km = vehicle_km(fcd, window, dt_s)
+    TET and TIT per veh-km, SI units)."""
+    km = vehicle_km(measured.edges)
     out = {"measured_s": window.end_s - window.start_s, "veh_km": km}
     for k, n in conflict_counts(conflicts, window, th).items():
         out[f"{k}_conflicts"] = n
         out[f"{k}_conflicts_per_1e6_veh_km"] = per_1e6_veh_km(n, km)
         out[f"{k}_conflicts_per_h"] = n / window.hours
+    for k, v in time_exposed(conflicts, window).items():
+        out[k] = v
+        out[f"{k}_per_veh_km"] = v / km if km > 0 else math.nan
     out["min_ttc_s"] = min_ttc_s(conflicts, window)
     out["collisions"] = collision_count(collisions, window)
     out["collisions_per_1e6_veh_km"] = per_1e6_veh_km(out["collisions"], km)
     out |= hotspot_driving(fcd, sites, window)
-    out |= section_travel(fcd, sites, window)
-    out["throughput_veh_per_h"] = throughput_veh_per_h(fcd, sites.hotspot_end_m, window)
-    out |= learned_driving(trace, sites, window, history_steps, envelope, dt_s)
+    out |= section_travel(measured.e3, sites, window)
+    out["throughput_veh_per_h"] = throughput_veh_per_h(measured.e1, window)
+    out |= trip_delay(measured.trips, measured.occupancy, window)
+    out |= network_occupancy(measured.occupancy, window)
+    out |= learned_driving(trace, sites, window, history_steps)
     return out

@@ -1,28 +1,40 @@
 """Deceleration-zone placement study: where should a zone end before a hotspot?
 
-The grid: placements (no zone, and the scenario's zone ending each offset of seconds of
-driving before the hotspot, always including the paper's 0.3 s) × seeds × demand scales
-× learned shares. Every run is one SUMO run (a Ray task, :mod:`atd3_sumo.studies.ray_runs`)
-whose measures (:mod:`atd3_sumo.studies.zone_measures`) are cached under
-``<out>/runs/`` by a key of everything that decides them: the scenario variant (its
-description, network file, zone, demand scale), seed, share, duration, warm-up, SSM
-settings, the policy file's digest and the code's digest. Adding seeds later runs only the
-new ones; an interrupted study resumes.
+The scenario is a SUMO configuration plus an overlay (:mod:`atd3_sumo.sumo.scenario_files`;
+a shipped name is its own pair): the overlay names the hotspot, the zone to move (its
+length and speed) and the corridor it moves along. The grid: placements (no zone, and the
+zone ending each offset of seconds of driving at its speed before the hotspot, the paper's
+0.3 s always included) × seeds × demand scales (SUMO's ``--scale``) × learned shares
+(share 0: SUMO's drivers only).
 
-Common random numbers: a run's seed alone fixes SUMO's random draws (which flow vehicle is
-learned, its speed factor, its depart lane) and the glance processes. Arrivals are the
-flows' regular insertions. So, for one seed, every placement sees the same vehicles
-arriving at the same times, and placements are compared by seed (paired).
+Steady state, common random numbers: per seed, demand and share one *warm-up* run drives
+the configuration from its begin for ``warmup_s`` without a zone, with the learned
+drivers, and saves SUMO's state (random number generators included). Every placement of
+that seed starts from that state, so every placement begins with the same vehicles at the
+same places (tested) and the same draws after; the zone (if any) is on from that instant.
+The first ``settle_s`` are dropped, then ``measured_s`` are measured.
+
+Every run is a Ray task (:mod:`atd3_sumo.studies.ray_runs`) that receives the scenario's
+files as bytes, so a cluster's nodes need atd3-sumo, not the same checkout or paths. Its
+measures (:mod:`atd3_sumo.studies.zone_measures`) are cached under ``<out>/runs/`` by a key
+of everything that decides them (the scenario's files and overlay, the placement, seed,
+demand, share, the durations, the detectors, SSM settings, the policy file's and the
+code's digests); warm-up states under ``<out>/states/``. Adding seeds later runs only the
+new ones; an interrupted study resumes; a run stopped before its end is never cached.
 
 The report (:mod:`atd3_sumo.studies.zone_report`) is written when every run is done.
 """
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import json
 import math
+import shutil
+import sys
 import tempfile
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -31,59 +43,81 @@ import pandas as pd
 from atd3_sumo import __version__
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.shipped import PACKAGE_DIR
-from atd3_sumo.studies.paired_stats import BootstrapConfig
-from atd3_sumo.studies.ray_runs import Outcome, ParallelConfig, ResultCache, run_all
+from atd3_sumo.studies.paired_stats import StatsConfig
+from atd3_sumo.studies.ray_runs import (
+    Outcome,
+    ParallelConfig,
+    ResultCache,
+    ray_session,
+    run_all,
+)
 from atd3_sumo.studies.zone_measures import (
     ConflictThresholds,
     Sites,
+    SumoMeasurements,
     Window,
     fcd_frame,
     run_measures,
 )
-from atd3_sumo.sumo.geometry import Corridor
-from atd3_sumo.sumo.runner import DT_S, RunConfig, SSMConfig, run_scenario
-from atd3_sumo.sumo.scenario import Scenario
-from atd3_sumo.sumo.ssm import read_ssm_conflicts
-from atd3_sumo.sumo.zones import DEFAULT_OFFSETS_S, PAPER_OFFSET_S, placed_zone
+from atd3_sumo.sumo.geometry import Corridor, read_net
+from atd3_sumo.sumo.runner import RunConfig, SSMConfig, run_sumocfg
+from atd3_sumo.sumo.scenario import Scenario, ScenarioError
+from atd3_sumo.sumo.scenario_files import Bundle, ScenarioFiles
+from atd3_sumo.sumo.zones import PAPER_OFFSET_S, placed_zone
 
 NO_ZONE = "no zone"
 """Label of the reference placement."""
+STUDY_OFFSETS_S = (PAPER_OFFSET_S, 2.0, 5.0)
+"""Placements a study compares by default: zone end before the hotspot, s of driving."""
 NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "studies/paired_stats.py",
                          "studies/zone_report.py"})
 """Modules a run's measures do not depend on (left out of the code digest)."""
 FOLDERS_NOT_IN_RUNS = frozenset({"cli", "shipped"})
 """Package folders left out of the code digest: the command line, and the shipped data's
-locator (with networks/build.py in a wheel; the network files enter the run key by hash)."""
+locator (the scenario's files enter the run key by content)."""
+MEASURED_OUTPUTS = ("fcd-output",)
+"""SUMO outputs the study reads as atd3-sumo writes them: a configuration that sets one
+itself (or SUMO's SSM device) is refused. Its tripinfo and summary outputs are redirected
+into the run's own folder for the study (SUMO's command line wins over a configuration)."""
 
 
 @dataclass(frozen=True)
 class StudyConfig:
     """A placement study's grid and measurement settings."""
 
-    offsets_s: tuple[float, ...] = DEFAULT_OFFSETS_S
+    offsets_s: tuple[float, ...] = STUDY_OFFSETS_S
     """Zone end before the hotspot, s of driving at the zone speed (0.3 s and no zone are
     always added)."""
-    seeds: tuple[int, ...] = tuple(range(10))
+    seeds: tuple[int, ...] = tuple(range(8))
     """Seeds; each is run in every placement (common random numbers)."""
     demand_scales: tuple[float, ...] = (1.0,)
-    """Factors on every flow of the scenario."""
+    """Factors on the configuration's demand (SUMO's ``--scale``)."""
     shares: tuple[float, ...] = (0.2,)
-    """Shares of learned drivers."""
-    duration_s: float | None = 180.0
-    """Simulated time per run, s (the warm-up included); None = the scenario's default.
-    180 s lets the default grid (80 runs) finish within about 30 minutes on 2 shared cores."""
-    warmup_s: float = 60.0
-    """Dropped from every measure at the start of each run, s."""
+    """Shares of learned drivers, drawn per vehicle from the seed and its id (0: SUMO's
+    drivers only)."""
+    warmup_s: float = 600.0
+    """Simulated from the configuration's begin, without a zone, before the saved state
+    every placement starts from, s."""
+    settle_s: float = 60.0
+    """Dropped after the start from the saved state (the zone switches on there), s."""
+    measured_s: float = 1200.0
+    """Measured per run, after settling, s."""
+    detector_period_s: float = 60.0
+    """Aggregation period of the detectors (E1, E3), s; ``settle_s`` and ``measured_s``
+    are multiples of it."""
+    occupancy_period_s: float = 10.0
+    """Period of SUMO's summary output (vehicles running and waiting), s."""
     section_upstream_m: float = 900.0
     """Travel time and delay are measured from this far upstream of the hotspot to its
     end, m (every zone placed must start inside, so each placement's cost is counted)."""
     ssm: SSMConfig = field(default_factory=SSMConfig)
-    """Conflict thresholds (TTC, DRAC, PET) and scan range; SSAM's are added."""
-    bootstrap: BootstrapConfig = field(default_factory=BootstrapConfig)
-    """Confidence intervals over seeds."""
+    """Conflict engine, thresholds (TTC, DRAC, PET) and scan range; SSAM's are added."""
+    stats: StatsConfig = field(default_factory=StatsConfig)
+    """Confidence intervals, tests and the power line over seeds."""
     keep_outputs: bool = False
-    """Keep every run's SUMO outputs under ``<out>/runs/<key>/`` (the workers must share
-    the file system); otherwise only the measures are kept."""
+    """Keep every run's outputs under ``<out>/runs/<key>/`` (traces, the hotspot's FCD,
+    conflicts; SUMO's detector, edge, trip and summary outputs in ``measurements/``; the
+    workers must share the file system); otherwise only the measures are kept."""
 
     def __post_init__(self):
         if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
@@ -95,11 +129,18 @@ class StudyConfig:
             raise ValueError(f"demand scales must be positive: {self.demand_scales}")
         if not self.shares or any(not 0 <= s <= 1 for s in self.shares):
             raise ValueError(f"learned shares must lie in [0, 1]: {self.shares}")
-        if self.duration_s is not None and not self.duration_s > self.warmup_s:
-            raise ValueError(f"duration {self.duration_s} s must exceed the warm-up "
-                             f"{self.warmup_s} s")
-        if not self.warmup_s >= 0:
-            raise ValueError(f"warm-up {self.warmup_s} s must not be negative")
+        if not (self.warmup_s > 0 and self.settle_s >= 0 and self.measured_s > 0):
+            raise ValueError(f"warm-up ({self.warmup_s} s) and measured time "
+                             f"({self.measured_s} s) must be positive, settling "
+                             f"({self.settle_s} s) not negative")
+        p = self.detector_period_s
+        for name in ("settle_s", "measured_s"):
+            k = getattr(self, name) / p
+            if not (p > 0 and abs(k - round(k)) < 1e-9):
+                raise ValueError(f"{name} {getattr(self, name)} s must be a multiple of the "
+                                 f"detector period {p} s")
+        if not self.occupancy_period_s > 0:
+            raise ValueError(f"occupancy period {self.occupancy_period_s} s must be positive")
 
     @property
     def placements_s(self) -> tuple[float | None, ...]:
@@ -113,9 +154,9 @@ class StudyConfig:
                                   drac_mps2=self.ssm.drac_threshold_mps2,
                                   pet_s=self.ssm.pet_threshold_s)
 
-    def device_ssm(self) -> SSMConfig:
-        """The SSM device logs every conflict that any criterion counts (PET up to SSAM's
-        5 s, TTC up to the larger threshold)."""
+    def run_ssm(self) -> SSMConfig:
+        """The SSM settings of a run: every conflict any criterion counts is logged (PET up
+        to SSAM's 5 s, TTC up to the larger threshold)."""
         th = self.thresholds
         return replace(self.ssm, ttc_threshold_s=max(th.ttc_s, th.ssam_ttc_s),
                        pet_threshold_s=max(th.pet_s, th.ssam_pet_s))
@@ -128,7 +169,7 @@ class RunSpec:
     offset_s: float | None
     """Zone end before the hotspot, s of driving (None: no zone)."""
     demand_scale: float
-    """Factor on every flow."""
+    """Factor on the demand."""
     share: float
     """Share of learned drivers."""
     seed: int
@@ -139,12 +180,10 @@ class RunSpec:
         """'no zone' or e.g. '0.3 s'."""
         return NO_ZONE if self.offset_s is None else f"{self.offset_s:g} s"
 
-
-def placement_variant(scenario: Scenario, spec: RunSpec) -> Scenario:
-    """The scenario as one run of the grid drives it."""
-    zones = [] if spec.offset_s is None else [placed_zone(scenario, spec.offset_s)]
-    return replace(scenario.with_zones(zones),
-                   demand_scale=scenario.demand_scale * spec.demand_scale)
+    @property
+    def start(self) -> tuple[float, float, int]:
+        """What its warm-up is for: (demand, share, seed)."""
+        return self.demand_scale, self.share, self.seed
 
 
 def grid(cfg: StudyConfig) -> list[RunSpec]:
@@ -153,31 +192,32 @@ def grid(cfg: StudyConfig) -> list[RunSpec]:
             for seed in cfg.seeds for o in cfg.placements_s]
 
 
-def study_sites(scenario: Scenario, cfg: StudyConfig) -> Sites:
+def placement_overlay(layout: Scenario, offset_s: float | None) -> dict:
+    """The overlay of one placement: the layout's corridor, hotspot and ads, its zone moved
+    to end ``offset_s`` of driving before the hotspot (None: no zone)."""
+    from atd3_sumo.sumo.overlay import overlay_of
+
+    zones = [] if offset_s is None else [placed_zone(layout, offset_s)]
+    return overlay_of(replace(layout, zones=tuple(zones)), Corridor.of(layout))
+
+
+def study_sites(layout: Scenario, cfg: StudyConfig) -> Sites:
     """The hotspot, and the travel-time section ending with it; checks that every zone
     placed fits the road and starts inside the section."""
-    if scenario.hotspot is None or not scenario.zones:
-        raise ValueError(f"scenario {scenario.name} needs a hotspot and a zone to place")
-    h = scenario.hotspot
+    if layout.hotspot is None or not layout.zones:
+        raise ScenarioError(f"scenario {layout.name}: its overlay needs a hotspot and a zone "
+                            "to place")
+    h = layout.hotspot
     section_start = max(0.0, h.position_m - cfg.section_upstream_m)
     for o in cfg.placements_s:
-        if o is not None and placed_zone(scenario, o).start_m < section_start:
+        if o is not None and placed_zone(layout, o).start_m < section_start:
             raise ValueError(f"a zone ending {o:g} s before the hotspot starts upstream of the "
                              f"travel-time section ({cfg.section_upstream_m:g} m before the "
                              "hotspot): lengthen the section or drop the offset")
+    net = read_net(layout.net_path)
+    free = max(lane.getSpeed() for lane in net.getEdge(layout.mainline[0]).getLanes())
     return Sites(hotspot_start_m=h.position_m, hotspot_end_m=h.position_m + h.length_m,
-                 section_start_m=section_start, free_speed_mps=_speed_limit_mps(scenario))
-
-
-def _speed_limit_mps(scenario: Scenario) -> float:
-    import sumolib
-
-    net = sumolib.net.readNet(str(scenario.net_path))
-    return float(max(lane.getSpeed() for lane in net.getEdge(scenario.mainline[0]).getLanes()))
-
-
-def _sha256_file(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+                 section_start_m=section_start, free_speed_mps=float(free))
 
 
 def code_digest() -> str:
@@ -194,53 +234,146 @@ def code_digest() -> str:
     return h.hexdigest()
 
 
-def run_key(scenario: Scenario, spec: RunSpec, cfg: StudyConfig, sites: Sites,
+def _digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def warmup_key(spec: RunSpec, cfg: StudyConfig, scenario_digest: str, policy_digest: str,
+               code: str) -> str:
+    """Cache key of the warm-up a run starts from (its seed, demand and share)."""
+    digest = _digest({"scenario": scenario_digest, "start": spec.start,
+                      "warmup_s": cfg.warmup_s, "policy_sha256": policy_digest, "code": code})
+    return (f"warmup-demand{spec.demand_scale:g}-share{spec.share:g}-seed{spec.seed}-"
+            f"{digest[:12]}")
+
+
+def run_key(spec: RunSpec, cfg: StudyConfig, overlay: dict, sites: Sites, warmup: str,
             policy_digest: str, code: str) -> str:
     """Cache key of a run: readable prefix, digest of everything that decides its result."""
-    variant = placement_variant(scenario, spec)
-    decided_by = {
-        "scenario": {**asdict(variant), "directory": None},
-        "network_sha256": _sha256_file(variant.net_path),
-        "seed": spec.seed, "share": spec.share,
-        "duration_s": _duration(scenario, cfg), "warmup_s": cfg.warmup_s,
-        "sites": asdict(sites),
-        "ssm": asdict(cfg.ssm), "policy_sha256": policy_digest, "code": code,
-    }
-    digest = hashlib.sha256(json.dumps(decided_by, sort_keys=True, default=str).encode())
+    digest = _digest({
+        "warmup": warmup, "overlay": overlay, "sites": asdict(sites),
+        "settle_s": cfg.settle_s, "measured_s": cfg.measured_s,
+        "detector_period_s": cfg.detector_period_s,
+        "occupancy_period_s": cfg.occupancy_period_s, "ssm": asdict(cfg.ssm),
+        "policy_sha256": policy_digest, "code": code})
     name = "no-zone" if spec.offset_s is None else f"offset{spec.offset_s:g}s"
     return (f"{name}-demand{spec.demand_scale:g}-share{spec.share:g}-seed{spec.seed}-"
-            f"{digest.hexdigest()[:12]}")
+            f"{digest[:12]}")
 
 
-def _duration(scenario: Scenario, cfg: StudyConfig) -> float:
-    duration = scenario.duration_s if cfg.duration_s is None else cfg.duration_s
-    if not duration > cfg.warmup_s:
-        raise ValueError(f"duration {duration} s must exceed the warm-up {cfg.warmup_s} s")
-    return float(duration)
-
-
-def measure_run(variant: Scenario, run_cfg: RunConfig, sites: Sites, warmup_s: float,
-                thresholds: ConflictThresholds, keep_dir: str | None, code: str,
-                policy: Policy) -> dict:
-    """One run of the grid and its measures (the Ray task; outputs go to ``keep_dir``, or
-    to a temporary folder that is deleted)."""
+def _check_code(code: str) -> None:
     if code != code_digest():
         raise RuntimeError("this worker's atd3-sumo differs from the one that started the "
                            "study: install the same version on every node")
+
+
+def _complete(summary: dict, what: str) -> None:
+    if summary["interrupted"]:
+        raise RuntimeError(f"{what} stopped after {summary['completed_steps']} of "
+                           f"{summary['steps']} steps (a signal): not measured")
+
+
+@contextmanager
+def _sumo_console_to(path: Path, what: str):
+    """Within the block SUMO's console (file descriptor 2: one warning per vehicle that
+    brakes hard, and so on) goes to ``path``; after it, one line on the worker's stderr,
+    which Ray passes to the driver, says how many lines there were (Python's own errors
+    reach the driver as the task's exception)."""
+    from atd3_sumo.sumo.runner import stderr_to
+
+    try:
+        with stderr_to(path):
+            yield
+    finally:
+        said = path.read_text(errors="replace").splitlines() if path.is_file() else []
+        warned = sum("Warning" in line for line in said)
+        if said:
+            print(f"{what}: SUMO wrote {len(said)} lines ({warned} warnings)",
+                  file=sys.stderr, flush=True)
+
+
+def warm_up(bundle: Bundle, overlay: dict, run_cfg: RunConfig, demand_scale: float,
+            code: str, policy: Policy) -> dict:
+    """One warm-up (a Ray task): the configuration from its begin for ``run_cfg``'s
+    duration, without a zone; returns SUMO's saved state (gzipped XML, base64) and what
+    the run saw."""
+    _check_code(code)
+    with tempfile.TemporaryDirectory(prefix="atd3-warmup-") as tmp:
+        files = bundle.unpack(Path(tmp) / "scenario", overlay)
+        state = Path(tmp) / "state.xml.gz"
+        with _sumo_console_to(Path(tmp) / "console.log",
+                              f"warm-up seed {run_cfg.seed}, share {run_cfg.share:g}"):
+            summary = run_sumocfg(files.config, policy, Path(tmp) / "run", run_cfg,
+                                  overlay=files.overlay, save_state=state,
+                                  sumo_args=["--scale", repr(demand_scale)])
+        _complete(summary, "the warm-up")
+        return {"complete": True, "state_gz_b64": base64.b64encode(state.read_bytes()).decode(),
+                "vehicles": summary["vehicles"], "learned_vehicles": summary["learned_vehicles"],
+                "wall_time_s": summary["wall_time_s"]}
+
+
+def measure_run(bundle: Bundle, overlay: dict, state_gz_b64: str, run_cfg: RunConfig,
+                demand_scale: float, settle_s: float, detector_period_s: float,
+                occupancy_period_s: float, sites: Sites, thresholds: ConflictThresholds,
+                keep_dir: str | None, code: str, policy: Policy) -> dict:
+    """One placement run from its warm-up's state and its measures (a Ray task; outputs go
+    to ``keep_dir``, or to a temporary folder that is deleted)."""
+    from atd3_sumo.sumo import measurement_outputs as mo
+    from atd3_sumo.sumo.runner import state_time_s
+    from atd3_sumo.sumo.sumocfg import read_sumocfg
+
+    _check_code(code)
     with tempfile.TemporaryDirectory(prefix="atd3-zone-run-") as tmp:
+        files = bundle.unpack(Path(tmp) / "scenario", overlay)
+        state = Path(tmp) / "state.xml.gz"
+        state.write_bytes(base64.b64decode(state_gz_b64))
         out = Path(keep_dir) if keep_dir else Path(tmp) / "run"
-        summary = run_scenario(variant, policy, out, run_cfg)
+        meas = Path(tmp) / "measurements"
+        meas.mkdir()
+        layout = files.layout()
+        corridor = Corridor.of(layout)
+        begin = state_time_s(state)
+        window = Window(begin + settle_s, begin + run_cfg.duration_s)
+        detectors = mo.detector_file(meas / "detectors.add.xml", corridor,
+                                     read_net(layout.net_path), sites.section_start_m,
+                                     sites.hotspot_end_m, detector_period_s,
+                                     (window.start_s, window.end_s))
+        hotspot_edges = mo.edge_selection(meas / "hotspot.sel.txt", corridor,
+                                          sites.hotspot_start_m, sites.hotspot_end_m)
+        additional = [*read_sumocfg(files.config).files("additional-files"), detectors]
+        with _sumo_console_to(meas / "console.log", f"run seed {run_cfg.seed}, share "
+                              f"{run_cfg.share:g}"):
+            summary = run_sumocfg(
+                files.config, policy, out, run_cfg, overlay=files.overlay, load_state=state,
+                sumo_args=["--scale", repr(demand_scale),
+                           "--additional-files", ",".join(str(a) for a in additional),
+                           "--fcd-output.filter-edges.input-file", str(hotspot_edges),
+                           "--tripinfo-output", str(meas / "tripinfo.xml"),
+                           "--tripinfo-output.write-unfinished", "true",
+                           "--summary-output", str(meas / "summary.xml"),
+                           "--summary-output.period", repr(occupancy_period_s)])
+        _complete(summary, "the run")
         raw = pd.read_parquet(out / "fcd.parquet", columns=[
             "timestep_time", "vehicle_id", "vehicle_type", "vehicle_speed", "vehicle_lane",
             "vehicle_pos"])
-        fcd = fcd_frame(raw, Corridor.of(variant).edge_start_m)
+        sumo_measured = SumoMeasurements(
+            e1=mo.read_e1(meas / mo.E1_FILE), e3=mo.read_e3(meas / mo.E3_FILE),
+            edges=mo.read_edgedata(meas / mo.EDGE_FILE),
+            trips=mo.read_tripinfo(meas / "tripinfo.xml"),
+            occupancy=mo.read_summary(meas / "summary.xml"))
         measures = run_measures(
-            fcd, read_ssm_conflicts(out / "ssm.xml"), pd.read_csv(out / "collisions.csv"),
-            pd.read_parquet(out / "traces.parquet"), sites,
-            Window(warmup_s, summary["duration_s"]), thresholds, policy.history_steps,
-            policy.envelope, DT_S)
-    return measures | {"vehicles_inserted": summary["vehicles"],
-                       "learned_vehicles": summary["learned_vehicles"],
+            fcd_frame(raw, corridor.edge_start_m), pd.read_csv(out / "ssm_conflicts.csv"),
+            pd.read_csv(out / "collisions.csv"), pd.read_parquet(out / "traces.parquet"),
+            sumo_measured, sites, window, thresholds, policy.history_steps)
+        occupancy = sumo_measured.occupancy[["time_s", "running", "waiting"]]
+        if keep_dir:
+            shutil.copytree(meas, out / "measurements")
+    start = occupancy[occupancy["time_s"] >= begin - 1e-6].iloc[0]
+    return measures | {"complete": True, "vehicles_inserted": summary["vehicles"],
+                       "learned_vehicles": summary["learned_vehicles"], "start_s": begin,
+                       "initial_vehicles": int(start["running"]),
+                       "initial_waiting": int(start["waiting"]),
+                       "occupancy": occupancy.to_dict(orient="list"),
                        "wall_time_s": summary["wall_time_s"]}
 
 
@@ -253,59 +386,116 @@ class StudyResult:
     summary: pd.DataFrame
     """One row per demand, share and placement: means, intervals, paired differences."""
     executed: int
-    """Runs executed by this invocation (the others came from the cache)."""
+    """Runs executed by this invocation, warm-ups included (the others came from the
+    cache)."""
     out_dir: Path
     """Where the report is."""
 
     @property
     def failed(self) -> pd.DataFrame:
-        """Runs that failed after their retry."""
+        """Runs that failed."""
         return self.runs[self.runs["status"] == "failed"]
 
 
-def placement_study(scenario: Scenario, policy_path: str | Path, out_dir: str | Path,
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: str | Path,
                     cfg: StudyConfig | None = None,
                     parallel: ParallelConfig | None = None) -> StudyResult:
-    """Run the grid (what the cache lacks), then write placement.csv, summary.csv,
-    summary.md, placement.png and tradeoff.png into ``out_dir``."""
+    """Warm up every seed (what the cache lacks), run every placement from its seed's
+    state, then write placement.csv, occupancy.csv, summary.csv, summary.md and the plots
+    into ``out_dir``."""
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.studies.zone_report import summarise, write_report
+    from atd3_sumo.sumo.sumocfg import read_sumocfg
 
     cfg = cfg or StudyConfig()
     parallel = parallel or ParallelConfig()
     policy = load_policy(policy_path)
-    duration = _duration(scenario, cfg)
-    sites = study_sites(scenario, cfg)  # also checks every placement fits the road
+    sumocfg = read_sumocfg(scenario.config)
+    sumocfg.check_step_length(policy.dt_s)
+    own = sorted(o for o in sumocfg.options if o in MEASURED_OUTPUTS
+                 or o.startswith("device.ssm"))
+    if own:
+        raise ScenarioError(f"{scenario.config}: the study measures with its own {own}: "
+                            "remove them from the configuration")
+    layout = scenario.layout()
+    sites = study_sites(layout, cfg)  # also checks every placement fits the road
+    bundle = scenario.bundle()
     out_dir = Path(out_dir).resolve()
     policy_digest, code = _sha256_file(Path(policy_path)), code_digest()
+    scenario_digest = bundle.digest()
     specs = grid(cfg)
-    keys = [run_key(scenario, s, cfg, sites, policy_digest, code) for s in specs]
-    run_cfg = RunConfig(duration_s=duration, progress=False, ssm=cfg.device_ssm())
-    jobs = {key: {"variant": placement_variant(scenario, spec),
-                  "run_cfg": replace(run_cfg, seed=spec.seed, share=spec.share),
-                  "sites": sites, "warmup_s": cfg.warmup_s, "thresholds": cfg.thresholds,
-                  "keep_dir": str(out_dir / "runs" / key) if cfg.keep_outputs else None,
-                  "code": code}
-            for key, spec in zip(keys, specs, strict=True)}
-    outcomes = run_all(measure_run, jobs, ResultCache(out_dir / "runs"), parallel,
-                       shared={"policy": policy})
-    runs = _run_table(scenario, specs, outcomes)
-    summary = summarise(runs, cfg.bootstrap, cfg.thresholds)
-    write_report(out_dir, scenario, cfg, sites, duration, runs, summary,
+    overlays = {o: placement_overlay(layout, o) for o in cfg.placements_s}
+    shared = {"policy": policy, "bundle": bundle}
+
+    starts = list(dict.fromkeys(s.start for s in specs))
+    warm_keys = {st: warmup_key(RunSpec(None, *st), cfg, scenario_digest, policy_digest, code)
+                 for st in starts}
+    warm_jobs = {warm_keys[(d, share, seed)]: {
+        "overlay": overlays[None], "demand_scale": d, "code": code,
+        "run_cfg": RunConfig(seed=seed, share=share, duration_s=cfg.warmup_s, progress=False,
+                             ssm=None)} for d, share, seed in starts}
+    states, results = ResultCache(out_dir / "states"), ResultCache(out_dir / "runs")
+    run_keys = {spec: run_key(spec, cfg, overlays[spec.offset_s], sites,
+                              warm_keys[spec.start], policy_digest, code) for spec in specs}
+    missing = any(states.get(k) is None for k in warm_jobs) or any(
+        results.get(k) is None for k in run_keys.values())
+    # one Ray for both stages (none when every run is cached)
+    with ray_session(parallel) if missing else nullcontext():
+        warm = dict(zip(warm_jobs, run_all(warm_up, warm_jobs, states, parallel, shared,
+                                           desc="warm-ups"), strict=True))
+        run_cfg = RunConfig(duration_s=cfg.settle_s + cfg.measured_s, progress=False,
+                            ssm=cfg.run_ssm())
+        jobs = {}
+        for spec in specs:
+            w = warm[warm_keys[spec.start]]
+            if w.result is None:
+                continue
+            key = run_keys[spec]
+            jobs[key] = {"overlay": overlays[spec.offset_s],
+                         "state_gz_b64": w.result["state_gz_b64"],
+                         "run_cfg": replace(run_cfg, seed=spec.seed, share=spec.share),
+                         "demand_scale": spec.demand_scale, "settle_s": cfg.settle_s,
+                         "detector_period_s": cfg.detector_period_s,
+                         "occupancy_period_s": cfg.occupancy_period_s, "sites": sites,
+                         "thresholds": cfg.thresholds,
+                         "keep_dir": str(out_dir / "runs" / key) if cfg.keep_outputs else None,
+                         "code": code}
+        done = dict(zip(jobs, run_all(measure_run, jobs, results, parallel, shared,
+                                      desc="runs"), strict=True))
+    outcomes = []
+    for spec in specs:
+        key, w = run_keys[spec], warm[warm_keys[spec.start]]
+        outcomes.append(done.get(key) or Outcome(key, None, error=f"its warm-up failed: "
+                                                                  f"{w.error}"))
+    runs, occupancy = _run_table(layout, specs, outcomes)
+    summary = summarise(runs, cfg.stats, cfg.thresholds)
+    write_report(out_dir, layout, cfg, sites, runs, occupancy, summary,
                  policy_name=Path(policy_path).name)
-    return StudyResult(runs, summary, sum(not o.cached for o in outcomes), out_dir)
+    executed = sum(not o.cached for o in [*warm.values(), *done.values()])
+    return StudyResult(runs, summary, executed, out_dir)
 
 
-def _run_table(scenario: Scenario, specs: list[RunSpec], outcomes: list[Outcome]):
-    rows = []
-    zone = scenario.zones[0]
+def _run_table(layout: Scenario, specs: list[RunSpec], outcomes: list[Outcome]):
+    """The per-run table, and the vehicles in the network over time (one row per run and
+    summary period)."""
+    rows, occupancy = [], []
+    zone = layout.zones[0]
     for spec, o in zip(specs, outcomes, strict=True):
-        start = None if spec.offset_s is None else placed_zone(scenario, spec.offset_s).start_m
-        rows.append({"placement": spec.placement, "offset_s": spec.offset_s,
-                     "offset_m": None if spec.offset_s is None
-                     else spec.offset_s * zone.speed_mps,
-                     "zone_start_m": start, "demand_scale": spec.demand_scale,
-                     "share": spec.share, "seed": spec.seed,
+        start = None if spec.offset_s is None else placed_zone(layout, spec.offset_s).start_m
+        result = dict(o.result or {})
+        occ = result.pop("occupancy", None)
+        result.pop("complete", None)
+        head = {"placement": spec.placement, "offset_s": spec.offset_s,
+                "demand_scale": spec.demand_scale, "share": spec.share, "seed": spec.seed}
+        rows.append({**head, "offset_m": None if spec.offset_s is None
+                     else spec.offset_s * zone.speed_mps, "zone_start_m": start,
                      "status": "failed" if o.result is None else "ok", "error": o.error or "",
-                     "key": o.key, **(o.result or {})})
-    return pd.DataFrame(rows)
+                     "key": o.key, **result})
+        if occ:
+            occupancy.append(pd.DataFrame(occ).assign(**head))
+    return pd.DataFrame(rows), (pd.concat(occupancy, ignore_index=True) if occupancy
+                                else pd.DataFrame())

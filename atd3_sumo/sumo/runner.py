@@ -63,20 +63,21 @@ def require_libsumo():
     return libsumo
 
 
-SSM_ENGINES = ("sumo", "following")
-"""Who measures conflicts: SUMO's SSM device, or :mod:`atd3_sumo.sumo.following_conflicts`
-(leader pairs, flat memory, no PET)."""
+SSM_ENGINES = ("following", "sumo")
+"""Who measures conflicts: :mod:`atd3_sumo.sumo.following_conflicts` (following, merging
+and lane-change conflicts with TET and TIT, flat memory, no PET; the default), or SUMO's
+SSM device."""
 
 
 @dataclass(frozen=True)
 class SSMConfig:
     """Surrogate safety measures: who measures them, and their settings."""
 
-    engine: str = "sumo"
-    """'sumo': SUMO's SSM device (following, merging and crossing conflicts, with PET; it
-    keeps every encounter's history, most of a long congested run's memory); 'following':
-    car-following conflicts of leader pairs, measured as the run goes in memory that does
-    not grow (no PET)."""
+    engine: str = "following"
+    """'following': following, merging and lane-change conflicts with TET and TIT, measured
+    as the run goes in memory that does not grow (no PET, no crossing conflicts); 'sumo':
+    SUMO's SSM device (crossing conflicts and PET too; it keeps every encounter's history,
+    most of a long congested run's memory)."""
     range_m: float = 50.0
     """Distance within which other vehicles are scanned for conflicts, m."""
     ttc_threshold_s: float = 3.0
@@ -190,6 +191,8 @@ FCD_CSV = "fcd.csv"
 """SUMO's FCD output while the run goes (removed once converted to fcd.parquet)."""
 SUMO_LOG = "sumo.log"
 """SUMO's message and error log of a run."""
+SAVE_STATE_LOG = "save_state.log"
+"""What SUMO said while saving the run's state (``save_state``)."""
 
 
 def run_scenario(scenario: Scenario, policy: Policy, out_dir: str | Path,
@@ -248,16 +251,25 @@ class Launch:
     own_collisions: bool = False
     """The configuration's own collision and teleport options are in force, not the
     RunConfig's (a user's configuration)."""
+    save_state: Path | None = None
+    """Save SUMO's state (random number generators included) here after the last step."""
 
 
 def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
                 cfg: RunConfig | None = None, vtypes=(), overlay: str | Path | None = None,
-                gui: bool = False) -> dict:
+                gui: bool = False, *, load_state: str | Path | None = None,
+                save_state: str | Path | None = None, sumo_args=()) -> dict:
     """Run a user's own SUMO configuration as it is, with learned drivers chosen by
     ``vtypes``, ``cfg.share`` and the has.atd3.device parameter; zones, ads and a hotspot
     from ``overlay``. The configuration's own outputs are written where it says; atd3-sumo's
     (as for :func:`run_scenario`) into ``out_dir``. ``cfg.seed`` None keeps the
-    configuration's seed; ``cfg.duration_s`` sets the end (begin + duration)."""
+    configuration's seed; ``cfg.duration_s`` sets the end (begin + duration).
+
+    ``load_state``: start from a state SUMO saved (the run then begins at its time; the
+    learned drivers take over the chosen vehicles on the road, each with a fresh
+    observation window); ``save_state``: save the state after the last step (with the
+    random number generators, so a run loading it goes on as this one would);
+    ``sumo_args``: further SUMO options (outputs, detectors, ``--scale``)."""
     from atd3_sumo.sumo.overlay import apply_overlay, bare_scenario
     from atd3_sumo.sumo.sumocfg import read_sumocfg, scan_routes
 
@@ -272,9 +284,12 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
                          "--share, or mark vTypes or vehicles with <param "
                          'key="has.atd3.device" value="true"/>')
     net = sumocfg.files("net-file")[0]
-    end = sumocfg.end_s if cfg.duration_s is None else sumocfg.begin_s + cfg.duration_s
+    begin = sumocfg.begin_s if load_state is None else state_time_s(load_state)
+    if load_state is not None and cfg.duration_s is None:
+        raise ValueError("a run from a saved state needs a duration")
+    end = sumocfg.end_s if cfg.duration_s is None else begin + cfg.duration_s
     scenario = bare_scenario(sumocfg.path.stem, net, math.inf if end is None
-                             else end - sumocfg.begin_s, f"SUMO configuration {sumocfg.path}")
+                             else end - begin, f"SUMO configuration {sumocfg.path}")
     if overlay is not None:
         scenario = apply_overlay(scenario, overlay)
     taken = frozenset(sumocfg.options)
@@ -284,11 +299,17 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
                    *output_options(staging, cfg.ssm, taken, precision=False)]
         if cfg.seed is not None:
             command += ["--seed", str(int(cfg.seed))]
+        if load_state is not None:
+            command += ["--load-state", str(Path(load_state).resolve()), "--begin", str(begin)]
         if cfg.duration_s is not None:
             command += ["--end", str(end)]
-        steps = None if end is None else int(round((end - sumocfg.begin_s) / DT_S))
+        if save_state is not None:
+            command += ["--save-state.rng", "true"]
+        command += [str(a) for a in sumo_args]
+        steps = None if end is None else int(round((end - begin) / DT_S))
         return Launch(command, steps, vtypes=vtypes, share=cfg.share,
-                      marked_ids=scan.device_ids, taken=taken, gui=gui, own_collisions=True)
+                      marked_ids=scan.device_ids, taken=taken, gui=gui, own_collisions=True,
+                      save_state=None if save_state is None else Path(save_state).resolve())
 
     return _run(setup, scenario, policy, out_dir, cfg, StepHook(),
                 {"scenario": str(sumocfg.path)},
@@ -414,6 +435,11 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
                 if stop.signal is not None:
                     break
             bar.close()
+            if launch.save_state is not None and stop.signal is None:
+                # SUMO warns once per vehicle whose device keeps no state (a driverstate
+                # device is made afresh on loading): kept in the run's folder, not the console
+                with stderr_to(staging / SAVE_STATE_LOG):
+                    sumo.simulation.saveState(str(launch.save_state))
             wall = time.perf_counter() - wall0
             finalize0 = time.perf_counter()
             drivers.close()  # gives the speed modes back while SUMO still runs
@@ -478,6 +504,22 @@ def _run_config_in_force(cfg: RunConfig, launch: Launch) -> dict:
     return out
 
 
+def state_time_s(path: str | Path) -> float:
+    """The simulated time a SUMO state file (plain or gzipped XML) was saved at, s."""
+    import gzip
+    import re
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"SUMO state {p} does not exist")
+    with (gzip.open(p, "rt") if p.suffix == ".gz" else p.open()) as f:
+        head = f.read(1 << 16)
+    found = re.search(r'<snapshot\b[^>]*\btime="([^"]+)"', head)
+    if found is None:
+        raise ValueError(f"{p} is not a SUMO state file (no <snapshot time=...>)")
+    return float(found.group(1))
+
+
 GUI_CONNECT_RETRIES = 10
 """Seconds (one try each) TraCI waits for sumo-gui to accept its connection."""
 
@@ -488,7 +530,7 @@ def _start(sumo, command: list, staging: Path, gui: bool = False) -> None:
     last lines are kept)."""
     said = staging / "sumo_start.err"
     try:
-        with _stderr_to(said):
+        with stderr_to(said):
             if gui:
                 sumo.start(command, numRetries=GUI_CONNECT_RETRIES)
             else:
@@ -506,7 +548,7 @@ def _start(sumo, command: list, staging: Path, gui: bool = False) -> None:
 
 
 @contextmanager
-def _stderr_to(path: Path):
+def stderr_to(path: Path):
     """Within the block, file descriptor 2 (C++ code's stderr too) writes into ``path``."""
     sys.stderr.flush()
     saved = os.dup(2)

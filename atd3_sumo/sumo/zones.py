@@ -26,8 +26,6 @@ from atd3_sumo.sumo.scenario import DecelerationZone, Scenario, ScenarioError
 
 PAPER_OFFSET_S = 0.3
 """The paper's advice: a zone 0.3 s of driving before the hotspot."""
-DEFAULT_OFFSETS_S = (PAPER_OFFSET_S, 1.0, 2.0, 3.0, 5.0, 7.5, 10.0)
-"""Placements a study compares by default: zone end before the hotspot, s of driving."""
 
 
 def placed_zone(scenario: Scenario, offset_s: float) -> DecelerationZone:

@@ -6,6 +6,6 @@
     <vTypeDistribution id="mixed" vTypes="learned sumo" probabilities="0.2 0.8"/>
     <route id="main" edges="A_B B_C C_D"/>
     <route id="ramp" edges="R_B B_C C_D"/>
-    <flow id="main" type="mixed" route="main" begin="0" end="300" vehsPerHour="3200.0" departLane="free" departSpeed="max"/>
-    <flow id="ramp" type="mixed" route="ramp" begin="0" end="300" vehsPerHour="800.0" departLane="0" departSpeed="max"/>
+    <flow id="main" type="mixed" route="main" begin="0" end="86400.0" vehsPerHour="3200.0" departLane="free" departSpeed="max"/>
+    <flow id="ramp" type="mixed" route="ramp" begin="0" end="86400.0" vehsPerHour="800.0" departLane="0" departSpeed="max"/>
 </routes>
