@@ -11,10 +11,11 @@ the memory. ``--sumo-option NAME VALUE`` then changes one of its options (e.g.
 ``--sumo-option device.ssm.range 20``), to measure what an SSM setting costs.
 
     .venv/bin/python benchmarks/sumo_memory.py [--hours 3] [--demand-scale 1.2] [--json F]
-    .venv/bin/python benchmarks/sumo_memory.py --hours 1 --demand-scale 1 --ssm-engine following
+    .venv/bin/python benchmarks/sumo_memory.py --hours 1 --demand-scale 1
 
-(the last: `atd3-sumo run highway --duration 3600 --ssm-engine following`, the shipped
-highway at its own demand, with the conflict meter of :mod:`atd3_sumo.sumo.following_conflicts`)
+(the last: `atd3-sumo run highway --duration 3600` with default options, the shipped highway
+at its own demand, conflicts by the meter of :mod:`atd3_sumo.sumo.following_conflicts`;
+``--ssm-engine sumo`` measures SUMO's SSM device instead)
     .venv/bin/python benchmarks/sumo_memory.py --plain-sumo [--sumo-option NAME VALUE ...]
 
 Not a test: it takes long (a 3-hour run at about 10-20x real time on a 2-core machine).
@@ -32,7 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from atd3_sumo.sumo.runner import SSM_ENGINES
+from atd3_sumo.sumo.runner import SSM_ENGINES, SSMConfig
 from atd3_sumo.sumo.scenario import NETWORKS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -104,9 +105,9 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the samples and the peak here")
     ap.add_argument("--no-ssm", action="store_true", help="the learned run without SUMO's SSM "
                     "device (`atd3-sumo run --no-ssm`)")
-    ap.add_argument("--ssm-engine", choices=SSM_ENGINES, default="sumo",
+    ap.add_argument("--ssm-engine", choices=SSM_ENGINES, default=SSMConfig.engine,
                     help="who measures conflicts in the learned run (`atd3-sumo run "
-                    "--ssm-engine`)")
+                    "--ssm-engine`; default: the run's own default, %(default)s)")
     ap.add_argument("--plain-sumo", action="store_true", help="run the plain sumo binary on "
                     "the runner's command line instead (SUMO's own share of the memory)")
     ap.add_argument("--sumo-option", nargs=2, action="append", default=[],

@@ -70,7 +70,7 @@ ROUTES = """<routes>
 @pytest.fixture(scope="module")
 def merge(tmp_path_factory) -> ScenarioFiles:
     """A user's folder: the network under net/, the demand under demand/, a .cfg naming them
-    relatively, and an overlay beside it."""
+    relatively (and an output of its own into out/), and an overlay beside it."""
     d = tmp_path_factory.mktemp("merge")
     (d / "net").mkdir()
     (d / "demand").mkdir()
@@ -86,6 +86,7 @@ def merge(tmp_path_factory) -> ScenarioFiles:
     <time><begin value="0"/><end value="100"/><step-length value="0.1"/></time>
     <processing><collision.mingap-factor value="0"/><step-method.ballistic value="true"/>
         <time-to-teleport value="-1"/></processing>
+    <output><vehroute-output value="out/routes.xml"/></output>
 </configuration>""")
     overlay = {"corridor": ["a_b", "b_c", "c_d"],
                "hotspot": {"edge": "b_c", "pos_m": 0.0, "length_m": 299.0, "kind": "merge"},
@@ -322,7 +323,9 @@ def test_a_bundle_runs_elsewhere(merge, tmp_path):
     bundle = merge.bundle()
     assert {rel for rel, _ in bundle.files} == {"merge.cfg", "net/merge.net.xml",
                                                 "demand/merge.rou.xml"}
+    assert bundle.output_folders == ("out",)  # made on unpacking: SUMO does not make it
     moved = bundle.unpack(tmp_path / "elsewhere")
+    assert (tmp_path / "elsewhere" / "out").is_dir()
     layout = moved.layout()
     assert layout.net_path == (tmp_path / "elsewhere" / "net" / "merge.net.xml").resolve()
     assert layout.hotspot == merge.layout().hotspot

@@ -98,9 +98,15 @@ class ScenarioFiles:
         root = Path(os.path.commonpath([str(f.parent) for f in paths]))
         files = tuple(sorted((f.relative_to(root).as_posix(), f.read_bytes())
                              for f in dict.fromkeys(paths)))
+        # the folders the configuration's own outputs go to (SUMO does not make them)
+        outputs = {Path(f).parent for o, v in sumocfg.options.items() if o.endswith("-output")
+                   for f in v.split(",") if f}
+        folders = tuple(sorted(os.path.relpath(d, root) for d in outputs
+                               if d.is_relative_to(root) and d != root))
         overlay = None if self.overlay is None else read_json_object(
             self.overlay, f"overlay {self.overlay}")
-        return Bundle(self.name, self.config.relative_to(root).as_posix(), files, overlay)
+        return Bundle(self.name, self.config.relative_to(root).as_posix(), files, overlay,
+                      folders)
 
 
 @dataclass(frozen=True)
@@ -115,6 +121,8 @@ class Bundle:
     """(relative path, content) of the configuration and of every file it reads."""
     overlay: dict | None
     """The overlay's JSON object (None: no overlay)."""
+    output_folders: tuple[str, ...] = ()
+    """Folders (relative) the configuration writes its own outputs into."""
 
     def digest(self) -> str:
         """SHA-256 of every file's path and content and of the overlay."""
@@ -129,6 +137,8 @@ class Bundle:
         """Write the files into ``directory``, with ``overlay`` (default: the bundle's) as
         ``overlay.json``; returns them as ScenarioFiles."""
         d = Path(directory).resolve()
+        for rel in self.output_folders:
+            (d / rel).mkdir(parents=True, exist_ok=True)
         for rel, data in self.files:
             target = d / rel
             target.parent.mkdir(parents=True, exist_ok=True)
