@@ -46,8 +46,8 @@ CASES = [
      "scenario.json: missing key(s) ['network']"),
     ("scenario_zone_beyond_road_end", "run {tmp}/s_zone_beyond --out {tmp}/o",
      "zone 2900..3200 m ends beyond the end of the main line ("),
-    ("scenario_negative_length", "zones {tmp}/s_zone_negative --out {tmp}/o",
-     "length_m=-50"),
+    ("overlay_negative_length", "zones highway --overlay {tmp}/zone_negative.overlay.json "
+     "--out {tmp}/o", "length_m=-50"),
     ("scenario_unknown_route_edge", "run {tmp}/s_route_edge --out {tmp}/o",
      "route 'main' has edge 'X_Y', which is not in the network"),
     ("scenario_not_json", "run {tmp}/s_not_json --out {tmp}/o", "is not valid JSON"),
@@ -118,7 +118,9 @@ def _inputs(tmp: Path, policy_path: Path) -> None:
     (tmp / "config_text_batch.json").write_text('{"batch_size": "ten"}')
     _scenario(tmp, "s_missing_network", lambda s: s.pop("network"))
     _scenario(tmp, "s_zone_beyond", lambda s: s["zones"][0].update(start_m=2900, length_m=300))
-    _scenario(tmp, "s_zone_negative", lambda s: s["zones"][0].update(length_m=-50))
+    overlay = json.loads((HIGHWAY / "highway.overlay.json").read_text())
+    overlay["zones"][0]["length_m"] = -50
+    (tmp / "zone_negative.overlay.json").write_text(json.dumps(overlay))
     _scenario(tmp, "s_route_edge", lambda s: s["routes"]["main"].update(edges=["A_B", "X_Y"]))
     _scenario(tmp, "s_not_json", text="{'name': 'highway',")
     _scenario(tmp, "s_share_text", lambda s: s.update(learned_share="lots"))

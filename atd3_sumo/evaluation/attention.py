@@ -121,15 +121,12 @@ def attention_findings(table: pd.DataFrame, regimes: RegimeConfig = RegimeConfig
 
 def plot_attention(table: pd.DataFrame, findings: dict, out_dir: Path) -> list[Path]:
     """Two PNGs: mean β by position, and concentration by regime."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from atd3_sumo.evaluation.figures import new_figure, save_png
 
     out_dir = Path(out_dir)
     history = findings["history_steps"]
     paths = []
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = new_figure(figsize=(6, 3.5))
     lags = np.arange(history - 1, -1, -1) * 0.1
     ax.bar(np.arange(history), findings["mean_beta_oldest_first"], color="tab:blue")
     ax.axhline(1 / history, color="k", ls="--", lw=1, label="uniform")
@@ -140,11 +137,9 @@ def plot_attention(table: pd.DataFrame, findings: dict, out_dir: Path) -> list[P
                  f"last 8 hold {100 * findings['share_last8']:.1f} %")
     ax.legend()
     fig.tight_layout()
-    paths.append(out_dir / "attention_by_position.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(save_png(fig, out_dir / "attention_by_position.png"))
 
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.5))
+    fig, axes = new_figure(1, 2, figsize=(8, 3.5))
     groups = [g for g in ("smooth", "other", "sudden_drop") if g in set(table.regime)]
     for ax, measure, label in ((axes[0], "last3_mass", "attention on the last 3 steps"),
                                (axes[1], "attention_entropy", "attention entropy, nats")):
@@ -155,7 +150,5 @@ def plot_attention(table: pd.DataFrame, findings: dict, out_dir: Path) -> list[P
     axes[1].axhline(np.log(history), color="k", ls="--", lw=1)
     fig.suptitle("Concentration when ΔV drops suddenly vs smooth following (dashed: uniform)")
     fig.tight_layout()
-    paths.append(out_dir / "attention_by_regime.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(save_png(fig, out_dir / "attention_by_regime.png"))
     return paths

@@ -1,5 +1,8 @@
 """Benchmark figures: simulated vs observed speed (paper Fig. 4), attention over time with the
-observations under it (Figs. 5 and 6). Each PNG is written atomically."""
+observations under it (Figs. 5 and 6); and the two helpers every figure of the package is
+made with: :func:`new_figure` (a matplotlib Figure of its own, never pyplot's state, so a
+notebook's backend and open figures are left alone) and :func:`save_png` (written
+atomically)."""
 
 from __future__ import annotations
 
@@ -10,35 +13,35 @@ from pathlib import Path
 import numpy as np
 
 
-def _pyplot():
-    import matplotlib
+def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6.4, 4.8), layout=None,
+               **subplots):
+    """A figure and its axes (``Figure.subplots``), outside pyplot: nothing global (the
+    backend, the current figure) changes, and nothing needs closing."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")  # files only; never needs a display
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(figsize=figsize, layout=layout)
+    return fig, fig.subplots(nrows, ncols, **subplots)
 
 
-def _save(fig, path: Path) -> Path:
+def save_png(fig, path: Path, dpi: int = 120) -> Path:
+    """Write the figure as a PNG, whole or not at all (a temporary file renamed)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=120)
+        fig.savefig(tmp, dpi=dpi)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    _pyplot().close(fig)
     return path
 
 
 def plot_speed_traces(path: Path, time_s: np.ndarray, observed_mps: np.ndarray,
                       simulated_mps: dict[str, np.ndarray], title: str) -> Path:
     """Observed speed of one driver and every model's closed-loop speed (Fig. 4)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(9, 4.5))
+    fig, ax = new_figure(figsize=(9, 4.5))
     ax.plot(time_s, observed_mps, color="k", lw=2.5, label="observed")
     for name, speed in simulated_mps.items():
         ax.plot(time_s, speed, lw=1.2, label=name)
@@ -50,7 +53,7 @@ def plot_speed_traces(path: Path, time_s: np.ndarray, observed_mps: np.ndarray,
     ax.legend(ncol=3, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_attention_over_time(path: Path, time_s: np.ndarray, beta: np.ndarray,
@@ -61,10 +64,9 @@ def plot_attention_over_time(path: Path, time_s: np.ndarray, beta: np.ndarray,
     ``beta``: (S, T), oldest observation first; ``simulated_obs``: (S, 3) the current
     observation each decision saw in closed loop; ``observed_obs``: (S, 3) the data.
     """
-    plt = _pyplot()
     history = beta.shape[1]
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True, layout="constrained",
-                             gridspec_kw={"height_ratios": [1.6, 1, 1, 1]})
+    fig, axes = new_figure(4, 1, figsize=(9, 10), sharex=True, layout="constrained",
+                           gridspec_kw={"height_ratios": [1.6, 1, 1, 1]})
     dt = float(time_s[1] - time_s[0])
     # rows: observation age, newest at the top, so a band at the top = attention on now
     image = axes[0].imshow(beta[:, ::-1].T, aspect="auto", origin="upper", cmap="viridis",
@@ -84,4 +86,4 @@ def plot_attention_over_time(path: Path, time_s: np.ndarray, beta: np.ndarray,
         ax.grid(alpha=0.3)
     axes[1].legend(fontsize=8)
     axes[-1].set_xlabel("time since the simulation started, s")
-    return _save(fig, path)
+    return save_png(fig, path)

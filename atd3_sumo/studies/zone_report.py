@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from atd3_sumo.evaluation.figures import new_figure, save_png
 from atd3_sumo.studies.paired_stats import (
     BETTER,
     Estimate,
@@ -388,7 +389,6 @@ def _placement_axes(summary: pd.DataFrame):
 
 def plot_placements(summary: pd.DataFrame, th: ConflictThresholds, path: Path) -> None:
     """Means with 95 % intervals per placement, one panel per measure."""
-    plt = _pyplot()
     shown = [m for m in measures(th) if m.column in summary]
     shown = [m for m in shown if m.column in (
         HEADLINE, "ttc_conflicts_per_1e6_veh_km", "drac_conflicts_per_1e6_veh_km",
@@ -396,9 +396,8 @@ def plot_placements(summary: pd.DataFrame, th: ConflictThresholds, path: Path) -
         "hotspot_speed_std_mps", "mean_delay_s", "throughput_veh_per_h",
         "tet_s_per_veh_km", "trip_delay_s", "learned_control_share")]
     cols = 4
-    fig, axes = plt.subplots(-(-len(shown) // cols), cols, figsize=(16, 3.3 * -(-len(shown)
-                                                                                // cols)),
-                             squeeze=False)
+    rows = -(-len(shown) // cols)
+    fig, axes = new_figure(rows, cols, figsize=(16, 3.3 * rows), squeeze=False)
     order, at = _placement_axes(summary)
     groups = list(summary.groupby(GROUP, sort=False))
     for ax, m in zip(axes.flat, shown, strict=False):
@@ -419,13 +418,12 @@ def plot_placements(summary: pd.DataFrame, th: ConflictThresholds, path: Path) -
     fig.suptitle("Deceleration-zone placement (zone end before the hotspot, s of driving): "
                  "means over seeds with 95 % t intervals", fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path, dpi=110)
 
 
 def plot_tradeoff(summary: pd.DataFrame, path: Path) -> None:
     """Conflicts per 10⁶ veh-km against section delay, each placement with its intervals."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = new_figure(figsize=(7, 5))
     for (demand, share), group in summary.groupby(GROUP, sort=False):
         x, xlo, xhi = (group[c].to_numpy(float) for c in ("mean_delay_s", "mean_delay_s_lo",
                                                            "mean_delay_s_hi"))
@@ -442,15 +440,14 @@ def plot_tradeoff(summary: pd.DataFrame, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    _save(fig, path)
+    save_png(fig, path, dpi=110)
 
 
 def plot_occupancy(occupancy: pd.DataFrame, path: Path) -> None:
     """Vehicles on the road and waiting to be inserted over time, the mean over seeds per
     placement, one panel per demand and share: flat lines mean a stationary run."""
-    plt = _pyplot()
     groups = list(occupancy.groupby(GROUP, sort=False))
-    fig, axes = plt.subplots(len(groups), 2, figsize=(12, 3.3 * len(groups)), squeeze=False)
+    fig, axes = new_figure(len(groups), 2, figsize=(12, 3.3 * len(groups)), squeeze=False)
     for row, ((demand, share), g) in zip(axes, groups, strict=True):
         for placement, p in g.groupby("placement", sort=False):
             mean = p.groupby("time_s")[["running", "waiting"]].mean()
@@ -465,25 +462,7 @@ def plot_occupancy(occupancy: pd.DataFrame, path: Path) -> None:
     fig.suptitle("Stationarity: mean over seeds per placement, from the saved state on",
                  fontsize=10)
     fig.tight_layout()
-    _save(fig, path)
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_png(fig, path, dpi=110)
 
 
 def _write_text(path: Path, text: str) -> None:

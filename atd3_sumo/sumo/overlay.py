@@ -33,6 +33,7 @@ from atd3_sumo.sumo.scenario import (
     Scenario,
     ScenarioError,
     build_entry,
+    check_layout_items,
     read_json_object,
 )
 
@@ -98,6 +99,7 @@ def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
             placed[key].append(entry)
     laid = replace(laid, zones=tuple(placed["zones"]), ad_segments=tuple(placed["ad_segments"]),
                    hotspot=placed["hotspot"])
+    check_layout_items(laid, f"overlay {p}")
     check_chainages(laid, corridor.total_m)
     return laid
 

@@ -287,6 +287,14 @@ def check_scenario(s: Scenario) -> None:
         if v.count < 1 or v.lanes < 1 or v.span_m <= 0:
             raise ScenarioError(f"{where}: initial vehicles {v} need count and lanes >= 1 "
                                 "and a positive span_m")
+    check_layout_items(s, where)
+    if not s.flows and not s.initial_vehicles and not s.replay:
+        raise ScenarioError(f"{where}: no demand (flows, initial_vehicles or replay)")
+
+
+def check_layout_items(s: Scenario, where: str) -> None:
+    """Zones, ad segments and the hotspot have sensible numbers (a scenario.json's or an
+    overlay's)."""
     for z in s.zones:
         if z.start_m < 0 or z.length_m <= 0 or z.speed_mps <= 0 or z.approach_decel_mps2 <= 0:
             raise ScenarioError(f"{where}: zone {z} needs start_m >= 0 and positive length, "
@@ -298,8 +306,6 @@ def check_scenario(s: Scenario) -> None:
                                 "length and glance mean, and non-negative glance counts and sd")
     if s.hotspot is not None and (s.hotspot.position_m < 0 or s.hotspot.length_m < 0):
         raise ScenarioError(f"{where}: hotspot {s.hotspot} needs position_m and length_m >= 0")
-    if not s.flows and not s.initial_vehicles and not s.replay:
-        raise ScenarioError(f"{where}: no demand (flows, initial_vehicles or replay)")
 
 
 def _attrs(d: dict) -> str:
