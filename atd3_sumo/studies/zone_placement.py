@@ -67,7 +67,7 @@ from atd3_sumo.sumo.zones import PAPER_OFFSET_S, placed_zone
 
 NO_ZONE = "no zone"
 """Label of the reference placement."""
-STUDY_OFFSETS_S = (PAPER_OFFSET_S, 2.0, 5.0)
+STUDY_OFFSETS_S = (PAPER_OFFSET_S, 2.0)
 """Placements a study compares by default: zone end before the hotspot, s of driving."""
 NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "studies/paired_stats.py",
                          "studies/zone_report.py"})
@@ -95,9 +95,10 @@ class StudyConfig:
     shares: tuple[float, ...] = (0.2,)
     """Shares of learned drivers, drawn per vehicle from the seed and its id (0: SUMO's
     drivers only)."""
-    warmup_s: float = 600.0
+    warmup_s: float = 300.0
     """Simulated from the configuration's begin, without a zone, before the saved state
-    every placement starts from, s."""
+    every placement starts from, s (the shipped highway below its capacity is stationary
+    after about 150 s)."""
     settle_s: float = 60.0
     """Dropped after the start from the saved state (the zone switches on there), s."""
     measured_s: float = 1200.0

@@ -360,19 +360,27 @@ the first and last third of its window is not in a steady state."""
 
 
 def _stationarity(ok: pd.DataFrame) -> list[str]:
-    """A warning when some runs were not stationary: the vehicles on the road drifted, or
-    vehicles queued to be inserted (the demand exceeds what the network carries)."""
+    """A warning when some runs were not stationary: vehicles queued to be inserted (the
+    demand exceeds what the network carries), or the vehicles on the road drifted (a
+    breakdown, a queue building up inside the network)."""
     if ok.empty or "running_drift" not in ok:
         return []
     drifting = ok[ok["running_drift"].abs() > DRIFT_LIMIT]
     backlog = ok[ok["insertion_backlog_at_end_veh"] > 0]
     if drifting.empty and backlog.empty:
         return []
-    return [f"**Not a steady state.** {len(drifting)} of {len(ok)} runs drifted by more than "
-            f"{DRIFT_LIMIT:.0%}, and {len(backlog)} ended with vehicles waiting to be "
-            f"inserted (up to {ok['insertion_backlog_at_end_veh'].max():.0f}): the demand "
-            f"exceeds what the network carries, so these runs measure a growing queue. "
-            f"Lower `--demand-scale`, or read the results as a transient.", ""]
+    said = []
+    if len(backlog):
+        said.append(f"{len(backlog)} of {len(ok)} runs ended with vehicles waiting to be "
+                    f"inserted (up to {backlog['insertion_backlog_at_end_veh'].max():.0f}): "
+                    "the demand exceeds what the network carries, so they measure a growing "
+                    "queue (lower `--demand-scale`)")
+    if len(drifting):
+        which = ", ".join(f"{r.placement} seed {r.seed}" for r in drifting.itertuples())
+        said.append(f"{len(drifting)} of {len(ok)} runs drifted by more than "
+                    f"{DRIFT_LIMIT:.0%} in vehicles on the road ({which}): traffic broke down "
+                    "or recovered inside the window, so their measures mix two regimes")
+    return ["**Not a steady state everywhere.** " + "; ".join(said) + ".", ""]
 
 
 def _seed_text(seeds) -> str:
