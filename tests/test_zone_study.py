@@ -229,15 +229,20 @@ def test_more_seeds_run_only_what_is_new(merge, kept, ray_session):
 def test_a_run_stopped_inside_its_worker_is_not_cached(merge, ray_session, tmp_path):
     """SIGTERM to the worker process running a placement: the run stops at its next step,
     is reported as failed and is not cached; the next invocation runs it again."""
+    import ray
+
     cfg = replace(SMALL, seeds=(0,), measured_s=400.0)
     out = tmp_path / "z"
     stopped = []
+    # this module's own Ray: its workers are children of its raylet (another Ray on the
+    # machine, another study's workers, are left alone)
+    raylet = ray._private.worker._global_node.all_processes["raylet"][0].process.pid
 
     def stop_the_run():
         hung = time.monotonic() + 600
         while time.monotonic() < hung and not stopped:
-            found = subprocess.run(["pgrep", "-f", "ray::measure_run"], capture_output=True,
-                                   text=True).stdout.split()
+            found = subprocess.run(["pgrep", "-P", str(raylet), "-f", "ray::measure_run"],
+                                   capture_output=True, text=True).stdout.split()
             if found:
                 time.sleep(3.0)  # well into the run
                 os.kill(int(found[0]), signal.SIGTERM)
