@@ -62,13 +62,13 @@ class SumoDriverEffects:
         v = libsumo.vehicle
         present = {vid for edge in self.edges for vid in libsumo.edge.getLastStepVehicleIDs(edge)
                    if vid in self._sumo_ids}
-        for vid in sorted(present | self._seen):
-            if vid not in present:  # left the scanned edges: release
-                x = math.nan
-            else:
-                x = self.corridor.at(v.getRoadID(vid), v.getLanePosition(vid))
+        order = sorted(present | self._seen)
+        # NaN for a vehicle that left the scanned edges: released
+        xs = [self.corridor.at(v.getRoadID(vid), v.getLanePosition(vid)) if vid in present
+              else math.nan for vid in order]
+        for vid, x, limit in zip(order, xs, self.caps.limits_mps(xs).tolist(), strict=True):
             try:
-                self.caps.update(vid, x)
+                self.caps.apply(vid, limit)
                 glancing = self.glances.update(vid, x, v.getLaneIndex(vid), v.getSpeed(vid)) \
                     if vid in present and vid in self._distractible else False
                 if self._aware.get(vid, True) == glancing:

@@ -86,9 +86,10 @@ class ZoneSpeedCaps:
         """Vehicles whose speed factor is lowered now (an update may release them)."""
         return self._original.keys()
 
-    def update(self, vehicle: str, x_m: float) -> None:
-        """Cap (or release) one vehicle at chainage ``x_m``."""
-        self.apply(vehicle, zone_speed_limit_mps(self.zones, x_m))
+    def limits_mps(self, x_m: np.ndarray) -> np.ndarray:
+        """The zone limit at each chainage (NaN: off the main line, inf), m/s: one
+        vectorised call per step for every vehicle :meth:`apply` then caps."""
+        return np.atleast_1d(zone_speed_limit_mps(self.zones, np.asarray(x_m, float)))
 
     def apply(self, vehicle: str, limit: float) -> None:
         """Cap (or release) one vehicle under the zone limit ``limit`` (m/s) on its lane: a
