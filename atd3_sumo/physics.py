@@ -71,6 +71,44 @@ def following_ttc_drac(gap_m, follower_speed_mps, leader_speed_mps):
     return ttc, drac
 
 
+def merge_ttc_drac(follower_to_merge_m, leader_to_merge_m, follower_length_m,
+                   leader_length_m, follower_speed_mps, leader_speed_mps):
+    """Time to collision and deceleration rate to avoid it of two vehicles approaching a
+    merge (the start of the lane both enter) from different lanes, at constant speeds.
+
+    Each vehicle holds the merge point from its entry e = d / v to its exit
+    x = (d + length) / v (d its front's distance to the point, m; never, at v <= 0); the
+    follower is the one farther away. Their paths meet only from the merge point on, so:
+
+    - both hold it at once (e_f < x_l and e_l < x_f): they collide there, TTC = the later
+      entry, max(e_f, e_l); DRAC = the follower's constant deceleration to enter only as
+      the leader's rear leaves, 2 (v_f x_l − d_f) / x_l², or to stop before the point,
+      v_f² / (2 d_f), where it would stop before x_l;
+    - the leader's rear leaves first (x_l <= e_f): it is then an ordinary leader on the
+      lane, gap g = d_f − d_l − length_l, and :func:`following_ttc_drac` applies;
+    - otherwise the follower passes through first, and the other then trails it slower:
+      TTC = inf, DRAC = 0.
+
+    (The projected gap alone would give a TTC near 0 for two vehicles side by side far
+    upstream of the point, on lanes that have not met yet.) Returns (ttc_s, drac_mps2).
+    """
+    d_f, d_l = (np.asarray(a, dtype=float) for a in (follower_to_merge_m, leader_to_merge_m))
+    len_f, len_l = (np.asarray(a, dtype=float) for a in (follower_length_m, leader_length_m))
+    v_f, v_l = (np.asarray(a, dtype=float) for a in (follower_speed_mps, leader_speed_mps))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e_f, x_f = (np.where(v_f > 0, d / v_f, np.inf) for d in (d_f, d_f + len_f))
+        e_l, x_l = (np.where(v_l > 0, d / v_l, np.inf) for d in (d_l, d_l + len_l))
+        both = (e_f < x_l) & (e_l < x_f)
+        late = 2.0 * (v_f * x_l - d_f) / x_l**2
+        stop = np.where(d_f > 0, v_f**2 / (2.0 * d_f), np.inf)
+        drac_both = np.where(v_f * x_l <= 2.0 * d_f, late, stop)
+    ttc, drac = following_ttc_drac(d_f - d_l - len_l, v_f, v_l)
+    after = x_l <= e_f
+    ttc = np.where(both, np.maximum(e_f, e_l), np.where(after, ttc, np.inf))
+    drac = np.where(both, drac_both, np.where(after, drac, 0.0))
+    return ttc, drac
+
+
 def observed_accel(speed_mps: np.ndarray, dt_s: float) -> np.ndarray:
     """Forward-difference acceleration a(t) = (V(t+1) - V(t)) / dt along the last axis.
 

@@ -187,9 +187,13 @@ def test_tet_and_tit_of_a_closing_pair_by_hand(straight):
     assert c.tit_s2 == pytest.approx(2.0, abs=1e-6)
 
 
-def test_merge_at_a_junction(tmp_path):
-    """Two roads join into one lane: a fast car behind a slow one on the other road, by
-    their distances to the merge, is a merging conflict before either reaches it."""
+@pytest.mark.parametrize("slow_pos, slow_speed, conflict", [(-25, 10.0, True), (-30, 5.0, False)])
+def test_merge_at_a_junction(tmp_path, slow_pos, slow_speed, conflict):
+    """Two roads join into one lane, a fast car farther from the merge than a car on the
+    other road. Arriving together (both would hold the merge point at once) is a merging
+    conflict, TTC = the later arrival; when the fast car clears the point before the other
+    gets there, it is none, though by distance it is 'behind' (a projected gap would give
+    a TTC near 0)."""
     net = _network(tmp_path, '<node id="a" x="0" y="0"/><node id="r" x="0" y="-100"/>'
                    '<node id="m" x="200" y="0" type="priority"/><node id="o" x="600" y="0"/>',
                    '<edge id="a_m" from="a" to="m" numLanes="1" speed="30" priority="2"/>'
@@ -198,33 +202,36 @@ def test_merge_at_a_junction(tmp_path):
     sumo = _start(net, '<route id="main" edges="a_m m_o"/><route id="ramp" edges="r_m m_o"/>'
                   '<vehicle id="fast" type="car" route="main" depart="0" departPos="-45" '
                   'departSpeed="15"/>'
-                  '<vehicle id="slow" type="car" route="ramp" depart="0" departPos="-30" '
-                  'departSpeed="5"/>')
+                  f'<vehicle id="slow" type="car" route="ramp" depart="0" '
+                  f'departPos="{slow_pos}" departSpeed="{slow_speed}"/>')
+    speeds = {"fast": 15.0, "slow": slow_speed}
     try:
         sumo.simulationStep()
-        _drive(sumo, {"fast": 15.0, "slow": 5.0})
+        _drive(sumo, speeds)
         meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
-        sumo.simulationStep()
-        first_s = sumo.simulation.getTime()
-        meter.step(first_s)
-        # by hand: each car's distance to m_o (to the end of its road, then through the
-        # junction), the slow one ahead: gap = the difference − its length
-        to_merge = {}
-        for vid in ("fast", "slow"):
-            lane = sumo.vehicle.getLaneID(vid)
-            via = sumo.lane.getLinks(lane)[0][7]
-            to_merge[vid] = sumo.lane.getLength(lane) - sumo.vehicle.getLanePosition(vid) + via
-        expected_ttc = (to_merge["fast"] - to_merge["slow"] - 5) / 10
-        for _ in range(10):
+        for _ in range(11):
             sumo.simulationStep()
             meter.step(sumo.simulation.getTime())
+        # by hand, at the last step: each car's distance to m_o (to the end of its road,
+        # then through the junction) and its time to get there and to clear it (5 m long)
+        arrive, clear = {}, {}
+        for vid, v in speeds.items():
+            lane = sumo.vehicle.getLaneID(vid)
+            d = sumo.lane.getLength(lane) - sumo.vehicle.getLanePosition(vid) \
+                + sumo.lane.getLinks(lane)[0][7]
+            arrive[vid], clear[vid] = d / v, (d + 5) / v
         conflicts = meter.close()
     finally:
         sumo.close()
-    assert 0 < expected_ttc < 3
-    c = conflicts.set_index(["vehicle_a", "vehicle_b"]).loc[("fast", "slow")]
-    assert c.encounter_type == "merging" and c.begin_s == first_s
-    assert c.min_ttc_s <= expected_ttc + 1e-9 and c.tet_s > 0
+    together = arrive["fast"] < clear["slow"] and arrive["slow"] < clear["fast"]
+    assert together == conflict
+    pair = conflicts[(conflicts.vehicle_a == "fast") & (conflicts.vehicle_b == "slow")]
+    if not conflict:
+        assert arrive["fast"] < 3 and pair.empty
+        return
+    c = pair.iloc[0]
+    assert c.encounter_type == "merging" and c.tet_s > 0
+    assert c.min_ttc_s == pytest.approx(max(arrive.values()), abs=1e-6)
 
 
 def test_merge_from_an_acceleration_lane_and_a_lane_change(tmp_path):

@@ -6,6 +6,7 @@ import pytest
 from atd3_sumo.physics import (
     IDMParams,
     following_ttc_drac,
+    merge_ttc_drac,
     idm_accel,
     kinematic_step,
     observed_accel,
@@ -35,6 +36,31 @@ def test_following_ttc_drac_by_hand():
     assert ttc[0] == pytest.approx(4.0) and drac[0] == pytest.approx(0.625)
     # equal speeds, an opening gap, and a gap already closed: no collision course
     assert np.isinf(ttc[1:]).all() and (drac[1:] == 0).all()
+
+
+def test_merge_ttc_drac_by_hand():
+    """Distances to the merge point d (front), lengths 5 m; the follower is the farther."""
+    d_f = [25.1, 30.0, 27.0, 30.0, 30.0, 10.0]
+    d_l = [20.0, 28.0, 2.0, 28.0, 3.0, 1.0]
+    v_f = [25.0, 20.0, 20.0, 0.0, 20.0, 10.0]
+    v_l = [15.0, 20.0, 10.0, 20.0, 0.0, 1.0]
+    ttc, drac = merge_ttc_drac(d_f, d_l, [5.0] * 6, [5.0] * 6, v_f, v_l)
+    # side by side upstream, 0.1 m apart in projection: the follower's rear clears the point
+    # (30.1 / 25 = 1.204 s) before the leader's front reaches it (20 / 15 = 1.333 s): no
+    # collision (the projected gap would say 0.1 / 10 = 0.01 s)
+    assert np.isinf(ttc[0]) and drac[0] == 0
+    # both hold the point at once: entries 1.5 s and 1.4 s, the leader leaves at 1.65 s;
+    # TTC = 1.5 s, DRAC = 2 (20 · 1.65 − 30) / 1.65²
+    assert ttc[1] == pytest.approx(1.5) and drac[1] == pytest.approx(6 / 1.65**2)
+    # the leader's rear leaves (0.7 s) before the follower arrives (1.35 s): following on
+    # the lane, gap 27 − 2 − 5 = 20 m closing at 10 m/s
+    assert ttc[2] == pytest.approx(2.0) and drac[2] == pytest.approx(2.5)
+    # a standing follower, and a leader standing before the point while the follower
+    # passes through: no collision course
+    assert np.isinf(ttc[3:5]).all() and (drac[3:5] == 0).all()
+    # both at the point after 1 s, the slow leader holds it until 6 s: stopping before the
+    # point (10² / (2 · 10) = 5 m/s²) is the way out
+    assert ttc[5] == pytest.approx(1.0) and drac[5] == pytest.approx(5.0)
 
 
 def test_rmspe_by_hand():

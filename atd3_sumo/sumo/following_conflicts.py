@@ -17,16 +17,17 @@ gap within ``range_m``:
 - *merging*: the same when the lane it left ends while another lane of its edge goes on (an
   acceleration lane: it had to change); and vehicles approaching the same lane from
   different lanes of a junction, within range of it: in order of their distance to that
-  lane, each behind the one just ahead if that one comes from another lane (gap = the
-  difference of their distances − the leader's length).
+  lane, each behind the one just ahead if that one comes from another lane. Their paths
+  meet only at that lane, so their TTC and DRAC are those of both holding its start at
+  once, or else of following on it (:func:`atd3_sumo.physics.merge_ttc_drac`).
 
 SUMO's lane changes are instantaneous, so a lane change's conflicts are those with the
 vehicles it lands between; neighbours on the target lane before it (libsumo's
 ``getNeighbors``) are not paired: a vehicle waiting at the end of an acceleration lane, or
 blocked from changing, would have a projected TTC near 0 with every vehicle passing it.
 
-TTC and DRAC of each pair are those of a follower closing on its leader at constant speeds
-(:func:`atd3_sumo.physics.following_ttc_drac`); a pair seen in several relations in one step
+TTC and DRAC of every other pair are those of a follower closing on its leader at constant
+speeds (:func:`atd3_sumo.physics.following_ttc_drac`); a pair seen in several relations in one step
 counts once, with its smallest TTC. An *encounter* is a run of consecutive steps in which a
 pair is related; its type is the relation that opened it (a merge that ends with one
 vehicle following the other stays a merging encounter). Along it: the minimum TTC, the
@@ -50,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atd3_sumo.physics import following_ttc_drac
+from atd3_sumo.physics import following_ttc_drac, merge_ttc_drac
 
 FOLLOWING, MERGING, LANE_CHANGE = "following", "merging", "lane_change"
 """Encounter types (the ``encounter_type`` column)."""
@@ -95,17 +96,18 @@ def _merge_links(lane_api) -> tuple[dict[str, tuple[list[tuple[str, str, float]]
 
 
 def _merge_pairs(approaching: dict[str, list[tuple[float, str, str, float]]]
-                 ) -> list[tuple[str, str, float]]:
-    """(follower, leader, bumper gap m) of vehicles approaching a merge. ``approaching``:
-    target lane -> [(distance to it m, the way it comes, id, length m)]; per target lane,
-    vehicles in order of distance, each behind the one just ahead if that one comes another
-    way; gap = the difference of their distances − the leader's length."""
+                 ) -> list[tuple[str, str, float, float, float, float]]:
+    """(follower, leader, follower's distance m, leader's distance m, follower's length m,
+    leader's length m) of vehicles approaching a merge. ``approaching``: target lane ->
+    [(distance to it m, the way it comes, id, length m)]; per target lane, vehicles in
+    order of distance, each behind the one just ahead if that one comes another way."""
     pairs = []
     for queue in approaching.values():
         queue.sort()
-        for (d_l, way_l, lead, len_l), (d_f, way_f, fol, _) in zip(queue, queue[1:], strict=False):
+        for (d_l, way_l, lead, len_l), (d_f, way_f, fol, len_f) in zip(queue, queue[1:],
+                                                                      strict=False):
             if way_l != way_f:
-                pairs.append((fol, lead, d_f - d_l - len_l))
+                pairs.append((fol, lead, d_f, d_l, len_f, len_l))
     return pairs
 
 
@@ -145,20 +147,24 @@ class FollowingConflicts:
             info = self._lanes[lane_id] = _lane_info(self.sumo.lane, self.sumo.edge, lane_id)
         return info
 
-    def _relations(self) -> tuple[list[tuple[str, str, float, str]], dict[str, float]]:
-        """This step's pairs (follower, leader, bumper gap m, type) within range, and every
-        vehicle's speed, m/s."""
+    def _relations(self) -> tuple[list[tuple[str, str, float, str]], list[tuple],
+                                  dict[str, float]]:
+        """This step's pairs (follower, leader, bumper gap m, type) within range, the pairs
+        approaching a merge (see :func:`_merge_pairs`), and every vehicle's speed, m/s."""
         sumo, vehicle = self.sumo, self.sumo.vehicle
         before, now = self._vehicles, {}
         speed: dict[str, float] = {}
         changed: dict[str, str] = {}  # vehicle that changed lane this step -> its type
         seen: list[tuple[str, str, float]] = []  # (follower, leader, SUMO's distance m)
         approaching: dict[str, list[tuple[float, str, str, float]]] = {}
+        # bound once: this loop runs for every vehicle at every step
+        get_speed, get_lane, get_leader = vehicle.getSpeed, vehicle.getLaneID, vehicle.getLeader
+        lanes, range_m = self._lanes, self.range_m
         for vid in vehicle.getIDList():
             try:
-                speed[vid] = vehicle.getSpeed(vid)
-                lane = vehicle.getLaneID(vid)
-                info = self._lane(lane)
+                speed[vid] = get_speed(vid)
+                lane = get_lane(vid)
+                info = lanes.get(lane) or self._lane(lane)
                 prev = before.get(vid)
                 if prev is None:
                     now[vid] = (lane, vehicle.getMinGap(vid), vehicle.getLength(vid))
@@ -166,7 +172,7 @@ class FollowingConflicts:
                     now[vid] = (lane, *prev[1:])
                     if prev[0] != lane and self._lane(prev[0]).edge == info.edge:
                         changed[vid] = MERGING if self._lane(prev[0]).ends else LANE_CHANGE
-                lead = vehicle.getLeader(vid, self.range_m)
+                lead = get_leader(vid, range_m)
                 if lead and lead[0]:
                     seen.append((vid, lead[0], lead[1]))
                 self._approach(vid, lane, info, now[vid][2], approaching)
@@ -177,9 +183,8 @@ class FollowingConflicts:
         # gap = SUMO's distance + the follower's minGap; a pair formed by a lane change
         pairs = [(f, lead, d + now[f][1], changed.get(f) or changed.get(lead) or FOLLOWING)
                  for f, lead, d in seen if f in speed and lead in speed]
-        pairs += [(f, lead, g, MERGING) for f, lead, g in _merge_pairs(approaching)
-                  if f in speed and lead in speed]
-        return [p for p in pairs if p[2] <= self.range_m], speed
+        merges = [m for m in _merge_pairs(approaching) if m[0] in speed and m[1] in speed]
+        return [p for p in pairs if p[2] <= self.range_m], merges, speed
 
     def _approach(self, vid: str, lane: str, info: _Lane, length_m: float,
                   approaching: dict[str, list[tuple[float, str, str, float]]]) -> None:
@@ -207,10 +212,17 @@ class FollowingConflicts:
 
     def step(self, time_s: float) -> None:
         """Read every vehicle for the state at ``time_s`` and extend the encounters."""
-        pairs, speed = self._relations()
+        pairs, merges, speed = self._relations()
         ttc, drac = following_ttc_drac(np.asarray([p[2] for p in pairs], dtype=float),
                                        [speed[p[0]] for p in pairs],
                                        [speed[p[1]] for p in pairs])
+        if merges:  # where both paths meet, from the merge point on
+            m = np.asarray([x[2:] for x in merges], dtype=float)
+            m_ttc, m_drac = merge_ttc_drac(m[:, 0], m[:, 1], m[:, 2], m[:, 3],
+                                           [speed[x[0]] for x in merges],
+                                           [speed[x[1]] for x in merges])
+            pairs = pairs + [(f, lead, math.nan, MERGING) for f, lead, *_ in merges]
+            ttc, drac = np.concatenate([ttc, m_ttc]), np.concatenate([drac, m_drac])
         # one sample per pair: its smallest TTC (with its type), its largest DRAC
         now: dict[tuple[str, str], list] = {}
         for (f, lead, _, kind), t, d in zip(pairs, ttc.tolist(), drac.tolist(), strict=True):
