@@ -248,7 +248,8 @@ def hotspot_driving(fcd: pd.DataFrame, sites: Sites, window: Window,
     f, same = _by_vehicle(fcd)
     v, t = f["speed_mps"].to_numpy(float), f["time_s"].to_numpy(float)
     accel = np.full(len(f), np.nan)
-    accel[same] = ((v - np.roll(v, 1)) / (t - np.roll(t, 1)))[same]
+    # only between a vehicle's own rows (another vehicle's row at the same time: dt 0)
+    accel[same] = (v - np.roll(v, 1))[same] / (t - np.roll(t, 1))[same]
     with np.errstate(invalid="ignore"):
         hard = accel < hard_mps2
         x = f["chainage_m"].to_numpy(float)
