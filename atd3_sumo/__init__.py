@@ -6,7 +6,3 @@ Everything inside is SI: metres, m/s, m/s², seconds.
 """
 
 __version__ = "0.1.0"
-
-from atd3_sumo.envs.registration import register_envs as _register_envs  # noqa: E402
-
-_register_envs()

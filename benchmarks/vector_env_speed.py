@@ -15,7 +15,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import atd3_sumo  # noqa: F401  (registers the environment)
+import atd3_sumo.envs  # noqa: F401  (registers the environment)
 from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.envs.registration import ENV_ID
 

@@ -20,9 +20,15 @@ def episodes():
 
 
 def test_import_registers_without_importing_the_envs_or_torch():
-    code = ("import sys, gymnasium, atd3_sumo; "
+    code = ("import sys, atd3_sumo; "
+            "assert 'gymnasium' not in sys.modules and 'torch' not in sys.modules; "
+            "import gymnasium, atd3_sumo.envs; "
             f"assert {ENV_ID!r} in gymnasium.registry; "
             "assert 'torch' not in sys.modules and 'atd3_sumo.envs.replay_env' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
+    # gymnasium's module:id form imports the package itself
+    code = ("import gymnasium; from atd3_sumo.data.synthetic import synthetic_episodes; "
+            f"gymnasium.make('atd3_sumo.envs:{ENV_ID}', data=synthetic_episodes(2, 30))")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -1,4 +1,4 @@
-"""Gymnasium registration of the replay environments (run by ``import atd3_sumo``).
+"""Gymnasium registration of the replay environments (run by ``import atd3_sumo.envs``).
 
 Gymnasium >= 1.0 has no plugin entry points: a package registers its environments when it
 is imported. The entry points are strings, so registering imports neither the
