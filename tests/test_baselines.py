@@ -12,10 +12,10 @@ from atd3_sumo.evaluation.benchmark import (
     BenchmarkConfig,
     method_config,
 )
-from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import HISTORY_STEPS, ObsNormalizer
 from atd3_sumo.physics import IDMParams, idm_accel
+from atd3_sumo.scoring import evaluate
 from atd3_sumo.training import idm_calibration
 from atd3_sumo.training.idm_calibration import (
     IDM_BOUNDS,

@@ -9,8 +9,8 @@ from atd3_sumo.cli import main
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.evaluation.benchmark import METHODS, showcase_episode, summarise
-from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.policy_file import load_policy
+from atd3_sumo.scoring import evaluate
 
 
 @pytest.fixture(scope="module")

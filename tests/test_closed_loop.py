@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from atd3_sumo.data.synthetic import synthetic_episodes
-from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import HISTORY_STEPS, fit_normalizer
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.scoring import evaluate
 from atd3_sumo.training.closed_loop import (
     ClosedLoopConfig,
     RolloutLoss,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from atd3_sumo.studies.paired_stats import (
+from atd3_sumo.paired_stats import (
     BETTER,
     NO_DIFFERENCE,
     UNDETERMINED,

@@ -8,7 +8,7 @@ from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.envs.batched_replay import BatchedReplay
 from atd3_sumo.envs.replay_env import CarFollowingReplayEnv
 from atd3_sumo.envs.rollout import rollout
-from atd3_sumo.evaluation.closed_loop import evaluate, score
+from atd3_sumo.scoring import evaluate, score
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,11 @@ import pytest
 from atd3_sumo.data.synthetic import synthetic_episodes
 from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.envs.registration import ENV_ID
-from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.evaluation.report import evaluate_by_site
 from atd3_sumo.observation import make_observation, sliding_states
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.sb3_policy import policy_from_sb3
+from atd3_sumo.scoring import evaluate
 from atd3_sumo.torch_threads import one_torch_thread
 
 sb3 = pytest.importorskip("stable_baselines3",

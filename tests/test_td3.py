@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from atd3_sumo.data.synthetic import synthetic_episodes
-from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.policy_file import Policy, load_policy
+from atd3_sumo.scoring import evaluate
 from atd3_sumo.training.replay_buffer import ReplayBuffer
 from atd3_sumo.training.td3 import TD3Agent, TD3Config, fit_normalizer, train_td3
 

@@ -2,7 +2,7 @@
 
 Every method is trained on the same training drivers, selected on the same validation
 drivers, and scored closed loop on the same test drivers with
-:func:`atd3_sumo.evaluation.closed_loop.evaluate`: only the leader is replayed, the model's
+:func:`atd3_sumo.scoring.evaluate`: only the leader is replayed, the model's
 own speed and gap feed its next state, and every model simulates the same 400 steps after
 the same 10-step observed warm-up (models that read one observation just look at less).
 
@@ -45,11 +45,11 @@ import pandas as pd
 from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.rollout import DriverModel, rollout
-from atd3_sumo.evaluation.closed_loop import bootstrap_rmspe, driver_sums, score
 from atd3_sumo.evaluation.figures import plot_attention_over_time, plot_speed_traces
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams
 from atd3_sumo.policy_file import load_policy
+from atd3_sumo.scoring import bootstrap_rmspe, driver_sums, score
 from atd3_sumo.torch_threads import one_torch_thread
 from atd3_sumo.training.closed_loop import (
     ClosedLoopConfig,
@@ -272,7 +272,7 @@ def _run_one(method, seed, config, splits, windows, out: Path, progress):
 
 def rmspe_intervals(sums: list[dict]) -> dict[str, tuple[float, float]]:
     """Bootstrap 95 % intervals (%) of one method's mean-over-seeds RMSPE, pooled and per
-    site, resampling test drivers (:func:`~atd3_sumo.evaluation.closed_loop.bootstrap_rmspe`)."""
+    site, resampling test drivers (:func:`~atd3_sumo.scoring.bootstrap_rmspe`)."""
     site = np.array(sums[0]["site"])
     err = np.array([s["sq_err"] for s in sums])
     obs = np.array(sums[0]["sq_obs"])

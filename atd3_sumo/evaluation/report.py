@@ -6,9 +6,9 @@ import numpy as np
 
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.rollout import Rollout, rollout
-from atd3_sumo.evaluation.closed_loop import score
 from atd3_sumo.observation import warmup_steps
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.scoring import score
 
 
 def evaluate_by_site(policy: Policy, episodes: EpisodeSet) -> dict:

@@ -41,9 +41,9 @@ from pathlib import Path
 import pandas as pd
 
 from atd3_sumo import __version__
+from atd3_sumo.paired_stats import StatsConfig
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.shipped import PACKAGE_DIR
-from atd3_sumo.studies.paired_stats import StatsConfig
 from atd3_sumo.studies.ray_runs import (
     Outcome,
     ParallelConfig,
@@ -69,7 +69,7 @@ NO_ZONE = "no zone"
 """Label of the reference placement."""
 STUDY_OFFSETS_S = (PAPER_OFFSET_S, 2.0)
 """Placements a study compares by default: zone end before the hotspot, s of driving."""
-NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "studies/paired_stats.py",
+NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "paired_stats.py",
                          "studies/zone_report.py"})
 """Modules a run's measures do not depend on (left out of the code digest)."""
 FOLDERS_NOT_IN_RUNS = frozenset({"cli", "shipped"})

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.evaluation.figures import new_figure, save_png
-from atd3_sumo.studies.paired_stats import (
+from atd3_sumo.paired_stats import (
     BETTER,
     Estimate,
     StatsConfig,

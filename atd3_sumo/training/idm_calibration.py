@@ -1,7 +1,7 @@
 """IDM as a driver model, calibrated on training drivers by closed-loop speed error.
 
 The fitness of a parameter vector is the pooled closed-loop RMSPE of speed (paper Eq. 16)
-over every training episode, the same number :func:`atd3_sumo.evaluation.closed_loop.evaluate`
+over every training episode, the same number :func:`atd3_sumo.scoring.evaluate`
 reports. A whole population is scored in one batched replay: the episodes are tiled once per
 candidate and each replayed row carries its own candidate's parameters.
 
@@ -45,7 +45,7 @@ MAX_ROWS_PER_REPLAY = 12_000
 
 
 class IDMDriver:
-    """A :data:`~atd3_sumo.evaluation.closed_loop.DriverModel`: IDM on the newest observation.
+    """A :data:`~atd3_sumo.scoring.DriverModel`: IDM on the newest observation.
 
     ``params`` may hold one value per state row (arrays of shape (B,)) to drive a batch in
     which every row has its own parameters.

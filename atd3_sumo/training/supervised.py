@@ -20,7 +20,6 @@ import torch
 
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envelope import TrainingEnvelope
-from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import (
     HISTORY_STEPS,
@@ -31,6 +30,7 @@ from atd3_sumo.observation import (
 )
 from atd3_sumo.physics import observed_accel
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.scoring import evaluate
 
 
 @dataclass(frozen=True)

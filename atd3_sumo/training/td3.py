@@ -29,12 +29,12 @@ from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.envs.batched_replay import BatchedReplay
-from atd3_sumo.evaluation.closed_loop import evaluate
 from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.models.critic import Critic
 from atd3_sumo.observation import ObsNormalizer, fit_normalizer, warmup_steps
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.scoring import evaluate
 from atd3_sumo.torch_threads import one_torch_thread
 from atd3_sumo.training.checkpoint import save_checkpoint
 from atd3_sumo.training.replay_buffer import ReplayBuffer

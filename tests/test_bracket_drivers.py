@@ -5,8 +5,8 @@ import pytest
 
 from atd3_sumo.data.paths import default_source_dir
 from atd3_sumo.data.prepare import load_episodes
-from atd3_sumo.evaluation.closed_loop import evaluate
-from atd3_sumo.evaluation.reference_drivers import ConstantSpeedDriver, ObservedReplayDriver
+from atd3_sumo.evaluation.bracket_drivers import ConstantSpeedDriver, ObservedReplayDriver
+from atd3_sumo.scoring import evaluate
 
 NGSIM = default_source_dir()
 pytestmark = pytest.mark.skipif(not NGSIM.is_dir(), reason=f"no NGSIM data at {NGSIM}")

@@ -1,4 +1,5 @@
-"""Closed-loop evaluation: scores of a rollout (:mod:`atd3_sumo.envs.rollout`).
+"""Closed-loop scores of a rollout (:mod:`atd3_sumo.envs.rollout`): what the trainers
+validate with and what evaluation reports (below both, so neither imports the other).
 
 Metrics (over the L - T simulated steps of every episode):
 - RMSPE of speed, pooled over all episodes (paper Eq. 16) and per driver;

@@ -1,13 +1,13 @@
 """Closed-loop RMSPE of the two trivial drivers on the prepared test split, per site.
 
-    python benchmarks/reference_drivers.py [--split test]
+    python benchmarks/bracket_drivers.py [--split test]
 """
 
 import argparse
 
 from atd3_sumo.data.prepare import load_split
-from atd3_sumo.evaluation.closed_loop import evaluate
-from atd3_sumo.evaluation.reference_drivers import ConstantSpeedDriver, ObservedReplayDriver
+from atd3_sumo.evaluation.bracket_drivers import ConstantSpeedDriver, ObservedReplayDriver
+from atd3_sumo.scoring import evaluate
 
 
 def main() -> None:

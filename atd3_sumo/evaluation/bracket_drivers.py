@@ -26,7 +26,7 @@ class ObservedReplayDriver:
     """Replays the episodes' observed accelerations, one decision row per call.
 
     Drive exactly these ``episodes`` in order with one call per step (as
-    :func:`atd3_sumo.evaluation.closed_loop.rollout` does).
+    :func:`atd3_sumo.scoring.rollout` does).
     """
 
     def __init__(self, episodes: EpisodeSet, history: int = HISTORY_STEPS):

@@ -1,7 +1,8 @@
 """Means over seeds with Student-t intervals, paired differences with an exact sign-flip
 test, Holm adjustment across tests, verdicts and the seeds a study needs for power.
 
-Seeds are the unit of replication: each seed's run is one observation of a measure. With
+Seeds (in a zone study) or drivers (in an evaluation) are the unit of replication: each
+seed's run is one observation of a measure. With
 common random numbers a placement and the reference share their seed's arrivals and
 vehicle draws, so the difference is taken per seed (paired). A study has ~10 seeds, where
 a percentile bootstrap of the mean under-covers (about 0.91 for a nominal 0.95), so the
