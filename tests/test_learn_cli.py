@@ -130,6 +130,15 @@ def test_attention_outputs(trained, tmp_path):
 
     image = matplotlib.image.imread(tmp_path / "attention_by_position.png")[..., :3]
     assert (np.abs(image - np.array([31, 119, 180]) / 255).max(axis=-1) < 0.02).mean() > 0.01
+    # β against the action's sensitivity, over every decision of the rollout
+    faithful = findings["faithfulness"]
+    assert faithful["decisions"] == len(table)
+    assert faithful["beta_mass_oldest"] == pytest.approx(betas[:, :2].sum(1).mean(), rel=1e-5)
+    for name in ("occlusion", "grad_x_input"):
+        m = faithful[name]
+        assert sum(m["mean_share_oldest_first"]) == pytest.approx(1.0)
+        assert m["rho_driver_ci"][0] <= m["rho_driver_mean"] <= m["rho_driver_ci"][1]
+    assert (tmp_path / "attention_faithfulness.png").stat().st_size > 10_000
 
 
 def test_evaluate_prepares_the_cache_on_first_use_and_scores_short_events(tmp_path, capsys,

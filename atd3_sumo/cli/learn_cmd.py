@@ -220,6 +220,11 @@ def _evaluate(args) -> int:
 def _attention(args) -> int:
     from atd3_sumo.envs.rollout import rollout
     from atd3_sumo.evaluation.attention import attention_findings, attention_table, plot_attention
+    from atd3_sumo.evaluation.attention_faithfulness import (
+        faithfulness_findings,
+        faithfulness_table,
+        plot_faithfulness,
+    )
     from atd3_sumo.observation import warmup_steps
     from atd3_sumo.policy_file import load_policy
 
@@ -231,8 +236,12 @@ def _attention(args) -> int:
     findings = attention_findings(table)
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_parquet(args.out / "attention.parquet", index=False)
-    (args.out / "findings.json").write_text(json.dumps(findings, indent=2))
     pngs = plot_attention(table, findings, args.out)
+    faithful = faithfulness_table(policy, result.states, episodes.driver_id)
+    findings["faithfulness"] = faithfulness_findings(faithful)
+    (args.out / "findings.json").write_text(json.dumps(findings, indent=2))
+    pngs.append(plot_faithfulness(findings["faithfulness"], faithful,
+                                  args.out / "attention_faithfulness.png"))
     r = findings["regimes"]
     print(f"{findings['decision_steps']} decisions of {table.driver_id.nunique()} drivers")
     print(f"attention on the last 8 of {findings['history_steps']} observations: "
@@ -246,6 +255,22 @@ def _attention(args) -> int:
         if "wilcoxon_p" in t:
             print(f"  {measure}: drop - smooth median {t['median_drop_minus_smooth']:+.4f} over "
                   f"{t['drivers']} drivers, Wilcoxon p = {t['wilcoxon_p']:.2g}")
+    f = findings["faithfulness"]
+    print(f"is β faithful? {f['decisions']} decisions of {f['drivers']} drivers; β puts "
+          f"{100 * f['beta_mass_oldest']:.0f} % on the {f['oldest_positions']} oldest "
+          "observations")
+    for name, label in (("occlusion", "occlusion"), ("grad_x_input", "gradient x input")):
+        m = f[name]
+        print(f"  {label:16s} {100 * m['mass_oldest']:3.0f} % of the sensitivity there; "
+              f"Spearman rho of beta with it: median {m['rho_median']:+.2f}, per-driver "
+              f"mean {m['rho_driver_mean']:+.2f} [{m['rho_driver_ci'][0]:+.2f}, "
+              f"{m['rho_driver_ci'][1]:+.2f}]; top-1 agreement "
+              f"{100 * m['top1_agreement']:.0f} % (chance {100 * f['top1_chance']:.0f} %)")
+        print(f"  {'':16s} the mean beta profile alone: median rho "
+              f"{m['rho_mean_profile_median']:+.2f}; beta per decision adds "
+              f"{m['rho_over_profile_driver_mean']:+.2f} "
+              f"[{m['rho_over_profile_driver_ci'][0]:+.2f}, "
+              f"{m['rho_over_profile_driver_ci'][1]:+.2f}] per driver")
     print(f"wrote {args.out / 'attention.parquet'}, findings.json, "
           + ", ".join(p.name for p in pngs))
     return 0
