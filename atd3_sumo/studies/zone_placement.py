@@ -67,8 +67,12 @@ from atd3_sumo.sumo.zones import PAPER_OFFSET_S, placed_zone
 
 NO_ZONE = "no zone"
 """Label of the reference placement."""
-STUDY_OFFSETS_S = (PAPER_OFFSET_S, 2.0)
-"""Placements a study compares by default: zone end before the hotspot, s of driving."""
+STUDY_OFFSETS_S = (PAPER_OFFSET_S,)
+"""Placements a study compares with no zone by default: zone end before the hotspot, s of
+driving. One placement, so that its seeds fit the default's time: on the shipped highway at
+demand ×0.65, 14 seeds of no zone and the paper's 0.3 s take about 25 minutes on 2 cores and
+bound the conflict difference within ±30 % of the no-zone mean; each placement added costs
+half as much again (docs/zone_study.md)."""
 NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "paired_stats.py",
                          "studies/zone_report.py"})
 """Modules a run's measures do not depend on (left out of the code digest)."""
@@ -88,7 +92,7 @@ class StudyConfig:
     offsets_s: tuple[float, ...] = STUDY_OFFSETS_S
     """Zone end before the hotspot, s of driving at the zone speed (0.3 s and no zone are
     always added)."""
-    seeds: tuple[int, ...] = tuple(range(8))
+    seeds: tuple[int, ...] = tuple(range(14))
     """Seeds; each is run in every placement (common random numbers)."""
     demand_scales: tuple[float, ...] = (1.0,)
     """Factors on the configuration's demand (SUMO's ``--scale``)."""

@@ -13,7 +13,10 @@ NaN off it), speed_mps, gap_m (bumper to bumper, NaN without leader), dv_mps (le
 follower), leader (its id; ``tls:<signal id>`` where a red or stoppable yellow signal's
 stop line was the standing leader, :mod:`atd3_sumo.sumo.right_of_way`), accel_cmd_mps2
 (the actor's command, NaN when SUMO drives), accel_applied_mps2 (after the fail-safes),
-beta_1..beta_T (attention, oldest first), attention_entropy (nats), in_zone, in_ad,
+beta_1..beta_T (attention, oldest first: the actor's weights on its encoded
+observations, not the action's measured sensitivity to them; how far they agree is
+what ``atd3-sumo attention`` reports, :mod:`atd3_sumo.evaluation.attention_faithfulness`),
+attention_entropy (nats), in_zone, in_ad,
 glancing, control ('learned' or 'sumo'), reason ('' or the fail-safe intervention /
 hand-over reason: :data:`INTERVENTION_REASONS`, :data:`HANDOVER_REASONS`).
 """
