@@ -16,6 +16,7 @@ from atd3_sumo.cli import main
 from atd3_sumo.sumo.binaries import sumo_binary
 from atd3_sumo.sumo.following_conflicts import FollowingConflicts
 from atd3_sumo.sumo.runner import SSMConfig
+from tests.sumo_roads import DT_S, build_road, drive_at, start_sumo
 
 pytestmark = pytest.mark.sumo
 
@@ -106,43 +107,9 @@ def test_bad_ssm_engine_is_refused(capsys):
 
 # --- the meter driven directly through libsumo, on roads built here -------------------
 
-DT_S = 0.1
-CAR = 'length="5" minGap="2.5" sigma="0" maxSpeed="30" accel="3" decel="9" emergencyDecel="9"'
-
-
-def _network(d: Path, nodes: str, edges: str, connections: str = "") -> Path:
-    (d / "n.nod.xml").write_text(f"<nodes>{nodes}</nodes>")
-    (d / "n.edg.xml").write_text(f"<edges>{edges}</edges>")
-    (d / "n.con.xml").write_text(f"<connections>{connections}</connections>")
-    subprocess.run([sumo_binary("netconvert"), "-n", "n.nod.xml", "-e", "n.edg.xml",
-                    "-x", "n.con.xml", "-o", "n.net.xml"], cwd=d, check=True,
-                   capture_output=True)
-    return d / "n.net.xml"
-
-
-def _start(net: Path, routes: str):
-    """libsumo running ``routes`` on ``net`` (0.1 s steps, collisions only warned)."""
-    import libsumo
-
-    rou = net.with_name("n.rou.xml")
-    rou.write_text(f'<routes><vType id="car" {CAR}/>{routes}</routes>')
-    libsumo.start([sumo_binary("sumo"), "-n", str(net), "-r", str(rou), "--step-length",
-                   str(DT_S), "--collision.action", "warn", "--no-step-log", "true",
-                   "--no-warnings", "true"])
-    return libsumo
-
-
-def _drive(sumo, speeds: dict[str, float]) -> None:
-    """Each vehicle at its speed, whatever is ahead, and no lane change of its own."""
-    for vid, v in speeds.items():
-        sumo.vehicle.setSpeedMode(vid, 0)
-        sumo.vehicle.setLaneChangeMode(vid, 0)
-        sumo.vehicle.setSpeed(vid, v)
-
-
 @pytest.fixture(scope="module")
 def straight(tmp_path_factory) -> Path:
-    return _network(tmp_path_factory.mktemp("straight"),
+    return build_road(tmp_path_factory.mktemp("straight"),
                     '<node id="a" x="0" y="0"/><node id="b" x="1000" y="0"/>',
                     '<edge id="a_b" from="a" to="b" numLanes="1" speed="30"/>')
 
@@ -151,14 +118,14 @@ def test_tet_and_tit_of_a_closing_pair_by_hand(straight):
     """A follower at 15 m/s closes on a leader at 10 m/s (0.5 m a step: TTC falls 0.1 s a
     step) until 5.25 m behind, then takes its speed: TET and TIT as Minderhoud & Bovy define
     them."""
-    sumo = _start(straight, '<route id="r" edges="a_b"/>'
+    sumo = start_sumo(straight, '<route id="r" edges="a_b"/>'
                   '<vehicle id="lead" type="car" route="r" depart="0" departPos="100.25" '
                   'departSpeed="10"/>'
                   '<vehicle id="follow" type="car" route="r" depart="0" departPos="0" '
                   'departSpeed="15"/>')
     try:
         sumo.simulationStep()
-        _drive(sumo, {"lead": 10.0, "follow": 15.0})
+        drive_at(sumo, {"lead": 10.0, "follow": 15.0})
         meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
         ttc = []
         for _ in range(300):
@@ -194,12 +161,12 @@ def test_merge_at_a_junction(tmp_path, slow_pos, slow_speed, conflict):
     conflict, TTC = the later arrival; when the fast car clears the point before the other
     gets there, it is none, though by distance it is 'behind' (a projected gap would give
     a TTC near 0)."""
-    net = _network(tmp_path, '<node id="a" x="0" y="0"/><node id="r" x="0" y="-100"/>'
+    net = build_road(tmp_path, '<node id="a" x="0" y="0"/><node id="r" x="0" y="-100"/>'
                    '<node id="m" x="200" y="0" type="priority"/><node id="o" x="600" y="0"/>',
                    '<edge id="a_m" from="a" to="m" numLanes="1" speed="30" priority="2"/>'
                    '<edge id="r_m" from="r" to="m" numLanes="1" speed="30" priority="1"/>'
                    '<edge id="m_o" from="m" to="o" numLanes="1" speed="30"/>')
-    sumo = _start(net, '<route id="main" edges="a_m m_o"/><route id="ramp" edges="r_m m_o"/>'
+    sumo = start_sumo(net, '<route id="main" edges="a_m m_o"/><route id="ramp" edges="r_m m_o"/>'
                   '<vehicle id="fast" type="car" route="main" depart="0" departPos="-45" '
                   'departSpeed="15"/>'
                   f'<vehicle id="slow" type="car" route="ramp" depart="0" '
@@ -207,7 +174,7 @@ def test_merge_at_a_junction(tmp_path, slow_pos, slow_speed, conflict):
     speeds = {"fast": 15.0, "slow": slow_speed}
     try:
         sumo.simulationStep()
-        _drive(sumo, speeds)
+        drive_at(sumo, speeds)
         meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
         for _ in range(11):
             sumo.simulationStep()
@@ -238,7 +205,7 @@ def test_merge_from_an_acceleration_lane_and_a_lane_change(tmp_path):
     """On a road whose lane 0 ends, a car changes from it in front of a faster one
     (merging); another changes from lane 2 to lane 1 in front of a faster one
     (lane_change). Each pair's TTC at the change is the gap over the closing speed."""
-    net = _network(tmp_path, '<node id="a" x="0" y="0"/><node id="b" x="400" y="0"/>'
+    net = build_road(tmp_path, '<node id="a" x="0" y="0"/><node id="b" x="400" y="0"/>'
                    '<node id="c" x="700" y="0"/>',
                    '<edge id="a_b" from="a" to="b" numLanes="3" speed="30"/>'
                    '<edge id="b_c" from="b" to="c" numLanes="2" speed="30"/>',
@@ -246,12 +213,12 @@ def test_merge_from_an_acceleration_lane_and_a_lane_change(tmp_path):
                    '<connection from="a_b" to="b_c" fromLane="2" toLane="1"/>')
     cars = {"merger": (0, 100, 10), "behind_merger": (1, 85, 15),
             "changer": (2, 300, 10), "behind_changer": (1, 285, 15)}
-    sumo = _start(net, '<route id="r" edges="a_b b_c"/>' + "".join(
+    sumo = start_sumo(net, '<route id="r" edges="a_b b_c"/>' + "".join(
         f'<vehicle id="{v}" type="car" route="r" depart="0" departLane="{lane}" '
         f'departPos="{pos}" departSpeed="{speed}"/>' for v, (lane, pos, speed) in cars.items()))
     try:
         sumo.simulationStep()
-        _drive(sumo, {v: float(c[2]) for v, c in cars.items()})
+        drive_at(sumo, {v: float(c[2]) for v, c in cars.items()})
         meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)
         for _ in range(3):
             sumo.simulationStep()
@@ -281,7 +248,7 @@ def test_merge_from_an_acceleration_lane_and_a_lane_change(tmp_path):
 def test_memory_is_kept_only_for_vehicles_on_the_road(straight):
     """A dense flow passes: the meter keeps an encounter per related pair and a few values
     per vehicle on the road, nothing of vehicles gone."""
-    sumo = _start(straight, '<route id="r" edges="a_b"/><flow id="f" type="car" route="r" '
+    sumo = start_sumo(straight, '<route id="r" edges="a_b"/><flow id="f" type="car" route="r" '
                   'begin="0" end="120" vehsPerHour="2400" departSpeed="max"/>')
     try:
         meter = FollowingConflicts(50.0, 3.0, 3.0, sumo)

@@ -6,9 +6,9 @@ import pytest
 from atd3_sumo.physics import (
     IDMParams,
     following_ttc_drac,
-    merge_ttc_drac,
     idm_accel,
     kinematic_step,
+    merge_ttc_drac,
     observed_accel,
     rmspe,
     speed_reward,
