@@ -1,0 +1,111 @@
+"""Time headways on the shipped highway against NGSIM I-80's training drivers (KS distance).
+
+Runs the shipped highway twice with the same seed, demand and duration, through the
+learned-driver API in a plain libsumo loop: once with its learned vType driven by the
+policy (the shipped 20 %), once with every vehicle SUMO's IDM (share 0). Every vehicle's
+time gap is sampled once a second where it follows at 5-15 m/s
+(:mod:`atd3_sumo.sumo.headways`); the learned drivers' samples, SUMO's IDM drivers' (share
+0 run) and the recorded followers of the training split's I-80 drivers are compared by
+their Kolmogorov-Smirnov distance to NGSIM.
+
+    .venv/bin/python benchmarks/headways.py [--policy P] [--duration 900] [--demand-scale 1]
+        [--json runs/headways.json] [--figure docs/figures/headways.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from atd3_sumo.sumo.headways import (
+    HeadwayConfig,
+    HeadwaySampler,
+    episode_headways,
+    ks_distance,
+    plot_headways,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "policies" / "atd3_ngsim.pt"
+HIGHWAY = ROOT / "networks" / "highway" / "highway.sumocfg"
+LEARNED_VTYPE = "learned"
+
+
+def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, seed: int,
+               cfg: HeadwayConfig) -> dict[str, np.ndarray]:
+    """One highway run: time gaps of the learned drivers and of SUMO's, s."""
+    import libsumo
+
+    from atd3_sumo.sumo.binaries import sumo_binary
+    from atd3_sumo.sumo.learned_drivers import LearnedDrivers
+
+    libsumo.start([sumo_binary(), "-c", str(HIGHWAY), "--seed", str(seed), "--scale",
+                   repr(demand_scale), "--end", repr(duration_s), "--no-step-log", "true",
+                   "--no-warnings", "true"])
+    try:
+        drivers = LearnedDrivers(policy, vtypes=[LEARNED_VTYPE], seed=seed) if learned \
+            else None
+        sampler = HeadwaySampler(cfg)
+        while libsumo.simulation.getTime() < duration_s - 1e-9:
+            libsumo.simulationStep()
+            if drivers is not None:
+                drivers.step()
+            sampler.step()
+        ids = set(drivers.learned_vehicles()["vehicle"]) if drivers is not None else set()
+        if drivers is not None:
+            drivers.close()
+    finally:
+        libsumo.close()
+    return {"learned": sampler.headways(ids), "sumo": sampler.headways(exclude=ids)}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--policy", type=Path, default=SHIPPED)
+    ap.add_argument("--duration", type=float, default=900.0, help="simulated s (default 900)")
+    ap.add_argument("--demand-scale", type=float, default=1.0, help="factor on the demand")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=ROOT / "runs" / "headways.json")
+    ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "headways.png")
+    args = ap.parse_args(argv)
+
+    from atd3_sumo.data.prepare import load_split
+    from atd3_sumo.policy_file import load_policy
+
+    cfg = HeadwayConfig()
+    policy = load_policy(args.policy)
+    train = load_split("train")
+    ngsim = episode_headways(train.subset(np.flatnonzero(train.site == "i80")), cfg)
+    learned_run = sample_run(policy, True, args.duration, args.demand_scale, args.seed, cfg)
+    sumo_run = sample_run(policy, False, args.duration, args.demand_scale, args.seed, cfg)
+    samples = {"NGSIM I-80 training drivers": ngsim,
+               "learned drivers (shipped actor)": learned_run["learned"],
+               "SUMO's IDM (share 0)": sumo_run["sumo"]}
+    ref = "NGSIM I-80 training drivers"
+    result = {"config": {"speed_range_mps": cfg.speed_range_mps,
+                         "max_headway_s": cfg.max_headway_s,
+                         "sample_every_s": cfg.sample_every_s, "duration_s": args.duration,
+                         "demand_scale": args.demand_scale, "seed": args.seed,
+                         "policy": str(args.policy)},
+              "sources": {name: {"samples": int(len(h)), "median_s": float(np.median(h)),
+                                 "p10_s": float(np.quantile(h, 0.1)),
+                                 "p90_s": float(np.quantile(h, 0.9)),
+                                 "ks_to_ngsim": 0.0 if name == ref else ks_distance(h, ngsim)}
+                          for name, h in samples.items()},
+              "sumo_drivers_beside_learned_ks": ks_distance(learned_run["sumo"], ngsim)}
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=2))
+    args.figure.parent.mkdir(parents=True, exist_ok=True)
+    plot_headways(samples, ref, args.figure)
+    for name, r in result["sources"].items():
+        print(f"{name:32s} n={r['samples']:6d}  median {r['median_s']:.2f} s  "
+              f"10-90 % [{r['p10_s']:.2f}, {r['p90_s']:.2f}] s  KS to NGSIM "
+              f"{r['ks_to_ngsim']:.3f}")
+    print(f"wrote {args.json}, {args.figure}")
+
+
+if __name__ == "__main__":
+    main()
