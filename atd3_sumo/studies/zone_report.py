@@ -238,10 +238,12 @@ def power_line(group: pd.DataFrame, stats: StatsConfig) -> str:
     need = group.loc[group[col].notna()]
     worst = need.loc[need[col].idxmax()]
     seeds = int(group["seeds"].max())
+    fewest, most = int(need[col].min()), int(worst[col])
+    needed = f"{most} seeds" if len(need) == 1 else \
+        f"{fewest}-{most} seeds ({worst['placement']} the most)"
     return (f"Power: to detect a {stats.power_effect:.0%} change in conflicts per 10⁶ veh-km "
             f"against no zone at {stats.power:.0%} power (two-sided paired t, α "
-            f"{stats.alpha:g}), the observed paired spread needs {int(need[col].min())}-"
-            f"{int(worst[col])} seeds ({worst['placement']} the most); this study ran "
+            f"{stats.alpha:g}), the observed paired spread needs {needed}; this study ran "
             f"{seeds}.")
 
 
