@@ -1,6 +1,6 @@
 """Runs as Ray tasks (atd3_sumo.studies.ray_runs) on a real Ray: truncated results are not
-cached, only dead workers are retried, worker output reaches the driver, and a two-node
-cluster gives the results of a local Ray."""
+cached, only dead workers are retried, worker output reaches the driver, a task can have a
+process of its own, and a two-node cluster gives the results of a local Ray."""
 
 from __future__ import annotations
 
@@ -134,6 +134,16 @@ def _pure(outcomes) -> dict:
 
 
 @pytest.mark.slow
+def test_fresh_process_runs_every_task_in_a_worker_of_its_own(tmp_path):
+    jobs = {f"j{x}": {"x": x, "pause_s": 0.0} for x in range(4)}
+    fresh = run_all(square, jobs, ResultCache(tmp_path / "fresh"), _cfg(workers=1),
+                    fresh_process=True)
+    assert len({o.result["pid"] for o in fresh}) == 4
+    reused = run_all(square, jobs, ResultCache(tmp_path / "reused"), _cfg(workers=1))
+    assert len({o.result["pid"] for o in reused}) == 1  # one worker, one process
+    assert _pure(fresh) == _pure(reused)
+
+
 def test_a_two_node_cluster_gives_the_local_results(tmp_path):
     jobs = {f"j{x}": {"x": x, "pause_s": 1.0} for x in range(6)}
     local = run_all(square, jobs, ResultCache(tmp_path / "local"), _cfg(workers=2))

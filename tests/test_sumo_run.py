@@ -174,3 +174,39 @@ def test_ssm_range_and_no_ssm(policy_path, tmp_path):
     assert (tmp_path / "short" / "ssm_conflicts.csv").is_file()
     for name in ("short", "off"):
         pd.testing.assert_frame_equal(runs["full"][1], runs[name][1])
+
+
+SAVE_TWICE = """
+import gzip, re, sys, warnings
+from pathlib import Path
+from atd3_sumo.policy_file import load_policy
+from atd3_sumo.sumo.runner import RunConfig, run_sumocfg
+out, cfg = Path(sys.argv[1]), sys.argv[2]
+policy = load_policy(sys.argv[3])
+for k in range(2):
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        run_sumocfg(cfg, policy, out / f"run{k}", RunConfig(seed=3, duration_s=20.0, share=0.2,
+                    progress=False, ssm=None), save_state=out / f"state{k}.xml.gz")
+    counts = re.search(r"<rngState[^>]*>", gzip.open(out / f"state{k}.xml.gz", "rt").read())
+    print(k, any("ran a simulation before" in str(w.message) for w in said), counts.group(0))
+"""
+
+
+@pytest.mark.sumo
+def test_a_state_saved_after_an_earlier_simulation_is_flagged(policy_path, tmp_path):
+    """libsumo counts the random draws of every simulation of a process: the same run saved
+    second in a process carries more draws than saved first, and the runner warns."""
+    import subprocess
+    import sys
+
+    from atd3_sumo.shipped import NETWORKS_DIR
+
+    cfg = NETWORKS_DIR / "highway" / "highway.sumocfg"
+    lines = subprocess.run([sys.executable, "-c", SAVE_TWICE, str(tmp_path), str(cfg),
+                            str(policy_path)], capture_output=True, text=True,
+                           check=True).stdout.splitlines()
+    (_, warned_first, counts_first), (_, warned_second, counts_second) = (
+        line.split(" ", 2) for line in lines[-2:])
+    assert (warned_first, warned_second) == ("False", "True")
+    assert counts_first != counts_second  # the same run, other generator counts

@@ -110,14 +110,16 @@ class ResultCache:
 
 
 def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,
-            shared: dict | None = None, desc: str = "runs") -> list[Outcome]:
+            shared: dict | None = None, desc: str = "runs",
+            fresh_process: bool = False) -> list[Outcome]:
     """``fn(**jobs[key], **shared)`` for every key not in the cache, each a Ray task;
     returns one outcome per job, in the order of ``jobs``. ``shared`` values (e.g. a
     policy) are put into Ray's object store once. A result with ``"complete": False`` is
     a failed outcome, never cached. Ctrl-C or SIGTERM cancels the runs still going and
     raises KeyboardInterrupt; finished runs stay cached. ``desc`` labels the progress
-    bar. Ray is started for the call (and shut down after) unless it already runs, e.g.
-    inside :func:`ray_session`."""
+    bar. ``fresh_process``: every task in a worker process of its own (for work whose
+    result depends on what the process ran before). Ray is started for the call (and shut
+    down after) unless it already runs, e.g. inside :func:`ray_session`."""
     outcomes: dict[str, Outcome] = {}
     todo = {}
     for key, kwargs in jobs.items():
@@ -128,7 +130,8 @@ def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,
             outcomes[key] = Outcome(key, result, cached=True)
     if todo:
         with ray_session(cfg) as ray:
-            outcomes |= _run_on_ray(ray, fn, todo, cache, cfg, shared or {}, desc)
+            outcomes |= _run_on_ray(ray, fn, todo, cache, cfg, shared or {}, desc,
+                                    fresh_process)
     return [outcomes[k] for k in jobs]
 
 
@@ -168,7 +171,7 @@ TRUNCATED = ("truncated: the run returned complete=False (cut short, e.g. stoppe
 
 
 def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, shared: dict,
-                desc: str):
+                desc: str, fresh_process: bool):
     from tqdm import tqdm
 
     outcomes, pending = {}, {}
@@ -186,7 +189,9 @@ def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, sh
     try:
         # max_retries covers system failures only (a dead worker or node); an exception
         # raised by the run is deterministic, so retrying it would only repeat it
-        task = ray.remote(num_cpus=1, max_retries=cfg.retries, retry_exceptions=False)(fn)
+        # max_calls=1: the worker exits after its task, so the next one starts afresh
+        task = ray.remote(num_cpus=1, max_retries=cfg.retries, retry_exceptions=False,
+                          max_calls=1 if fresh_process else 0)(fn)
         refs = {k: ray.put(v) for k, v in shared.items()}
         # after ray.init, which sets its own SIGTERM handler; a signal is acted on between
         # waits, never inside Ray's calls or while a finished run is being cached

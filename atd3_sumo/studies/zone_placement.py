@@ -70,8 +70,8 @@ NO_ZONE = "no zone"
 STUDY_OFFSETS_S = (PAPER_OFFSET_S,)
 """Placements a study compares with no zone by default: zone end before the hotspot, s of
 driving. One placement, so that its seeds fit the default's time: on the shipped highway at
-demand ×0.65, 14 seeds of no zone and the paper's 0.3 s take about 25 minutes on 2 cores and
-bound the conflict difference within ±30 % of the no-zone mean; each placement added costs
+demand ×0.65, 20 seeds of no zone and the paper's 0.3 s took 26 min 42 s on 2 cores and
+bound the conflict difference within ±29 % of the no-zone mean; each placement added costs
 half as much again (docs/zone_study.md)."""
 NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "paired_stats.py",
                          "studies/zone_report.py"})
@@ -92,7 +92,7 @@ class StudyConfig:
     offsets_s: tuple[float, ...] = STUDY_OFFSETS_S
     """Zone end before the hotspot, s of driving at the zone speed (0.3 s and no zone are
     always added)."""
-    seeds: tuple[int, ...] = tuple(range(14))
+    seeds: tuple[int, ...] = tuple(range(20))
     """Seeds; each is run in every placement (common random numbers)."""
     demand_scales: tuple[float, ...] = (1.0,)
     """Factors on the configuration's demand (SUMO's ``--scale``)."""
@@ -450,8 +450,11 @@ def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: s
         results.get(k) is None for k in run_keys.values())
     # one Ray for both stages (none when every run is cached)
     with ray_session(parallel) if missing else nullcontext():
+        # each warm-up in a fresh process: a state saved after an earlier simulation of
+        # the process carries that one's random draws too (runner.save_state)
         warm = dict(zip(warm_jobs, run_all(warm_up, warm_jobs, states, parallel, shared,
-                                           desc="warm-ups"), strict=True))
+                                           desc="warm-ups", fresh_process=True),
+                        strict=True))
         run_cfg = RunConfig(duration_s=cfg.settle_s + cfg.measured_s, progress=False,
                             ssm=cfg.run_ssm())
         jobs = {}

@@ -268,7 +268,10 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
     ``load_state``: start from a state SUMO saved (the run then begins at its time; the
     learned drivers take over the chosen vehicles on the road, each with a fresh
     observation window); ``save_state``: save the state after the last step (with the
-    random number generators, so a run loading it goes on as this one would);
+    random number generators, so a run loading it goes on as this one would; in a process
+    that has run a simulation before, SUMO's saved generator counts include that one's
+    draws, so the state loads to other draws than a fresh process's would: a warning
+    says so, and the zone study saves each warm-up in a process of its own);
     ``sumo_args``: further SUMO options (outputs, detectors, ``--scale``)."""
     from atd3_sumo.sumo.overlay import apply_overlay, bare_scenario
     from atd3_sumo.sumo.sumocfg import read_sumocfg, scan_routes
@@ -524,10 +527,23 @@ GUI_CONNECT_RETRIES = 10
 """Seconds (one try each) TraCI waits for sumo-gui to accept its connection."""
 
 
+_STARTS = [0]
+"""Simulations this process has started (libsumo's random generator counts are per
+process, not per simulation)."""
+
+
 def _start(sumo, command: list, staging: Path, gui: bool = False) -> None:
     """Start SUMO; a configuration that does not load raises ValueError with SUMO's own
     message (which libsumo prints on the process's stderr before its logs are open; its
     last lines are kept)."""
+    if not gui and _STARTS[0] and "--save-state.rng" in command:
+        warnings.warn("saving a state in a process that ran a simulation before: SUMO counts "
+                      "the random draws of every simulation of the process, so the saved "
+                      "state loads to other random draws than one saved by a fresh process "
+                      "(save states from a fresh process for a reproducible start)",
+                      stacklevel=3)
+    if not gui:
+        _STARTS[0] += 1
     said = staging / "sumo_start.err"
     try:
         with stderr_to(said):
