@@ -42,7 +42,7 @@ def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, se
     from atd3_sumo.sumo.binaries import sumo_binary
     from atd3_sumo.sumo.learned_drivers import LearnedDrivers
 
-    libsumo.start([sumo_binary(), "-c", str(HIGHWAY), "--seed", str(seed), "--scale",
+    libsumo.start([sumo_binary("sumo"), "-c", str(HIGHWAY), "--seed", str(seed), "--scale",
                    repr(demand_scale), "--end", repr(duration_s), "--no-step-log", "true",
                    "--no-warnings", "true"])
     try:
@@ -78,13 +78,17 @@ def main(argv: list[str] | None = None) -> None:
     cfg = HeadwayConfig()
     policy = load_policy(args.policy)
     train = load_split("train")
-    ngsim = episode_headways(train.subset(np.flatnonzero(train.site == "i80")), cfg)
+    ngsim = episode_headways(train.subset(np.flatnonzero(train.site == "I-80")), cfg)
     learned_run = sample_run(policy, True, args.duration, args.demand_scale, args.seed, cfg)
     sumo_run = sample_run(policy, False, args.duration, args.demand_scale, args.seed, cfg)
     samples = {"NGSIM I-80 training drivers": ngsim,
                "learned drivers (shipped actor)": learned_run["learned"],
                "SUMO's IDM (share 0)": sumo_run["sumo"]}
     ref = "NGSIM I-80 training drivers"
+    empty = [name for name, h in samples.items() if not len(h)]
+    if empty:
+        raise SystemExit(f"no car-following samples at 5-15 m/s from {empty}: a longer "
+                         "--duration or a higher --demand-scale gives some")
     result = {"config": {"speed_range_mps": cfg.speed_range_mps,
                          "max_headway_s": cfg.max_headway_s,
                          "sample_every_s": cfg.sample_every_s, "duration_s": args.duration,
