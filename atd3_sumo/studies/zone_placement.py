@@ -70,7 +70,7 @@ NO_ZONE = "no zone"
 STUDY_OFFSETS_S = (PAPER_OFFSET_S,)
 """Placements a study compares with no zone by default: zone end before the hotspot, s of
 driving. One placement, so that its seeds fit the default's time: on the shipped highway at
-demand ×0.65, 20 seeds of no zone and the paper's 0.3 s took 26 min 42 s on 2 cores and
+demand ×0.65, 20 seeds of no zone and the paper's 0.3 s took 25 min 3 s on 2 cores and
 bound the conflict difference within ±29 % of the no-zone mean; each placement added costs
 half as much again (docs/zone_study.md)."""
 NOT_IN_RUNS = frozenset({"studies/ray_runs.py", "paired_stats.py",

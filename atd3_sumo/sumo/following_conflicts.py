@@ -159,12 +159,12 @@ class FollowingConflicts:
         approaching: dict[str, list[tuple[float, str, str, float]]] = {}
         # bound once: this loop runs for every vehicle at every step
         get_speed, get_lane, get_leader = vehicle.getSpeed, vehicle.getLaneID, vehicle.getLeader
-        lanes, range_m = self._lanes, self.range_m
+        range_m = self.range_m
         for vid in vehicle.getIDList():
             try:
                 speed[vid] = get_speed(vid)
                 lane = get_lane(vid)
-                info = lanes.get(lane) or self._lane(lane)
+                info = self._lane(lane)
                 prev = before.get(vid)
                 if prev is None:
                     now[vid] = (lane, vehicle.getMinGap(vid), vehicle.getLength(vid))

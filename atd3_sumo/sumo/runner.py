@@ -394,7 +394,7 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
     seed = cfg.seed
     completed = 0
     with one_torch_thread():
-        _start(sumo, command, staging, launch.gui)
+        _start(sumo, command, staging, launch.gui, saves_state=launch.save_state is not None)
         wall0 = time.perf_counter()
         try:
             if seed is None:
@@ -527,23 +527,25 @@ GUI_CONNECT_RETRIES = 10
 """Seconds (one try each) TraCI waits for sumo-gui to accept its connection."""
 
 
-_STARTS = [0]
-"""Simulations this process has started (libsumo's random generator counts are per
+_LIBSUMO_STARTS = 0
+"""Simulations this process has started in libsumo (its random generator counts are per
 process, not per simulation)."""
 
 
-def _start(sumo, command: list, staging: Path, gui: bool = False) -> None:
+def _start(sumo, command: list, staging: Path, gui: bool = False,
+           saves_state: bool = False) -> None:
     """Start SUMO; a configuration that does not load raises ValueError with SUMO's own
     message (which libsumo prints on the process's stderr before its logs are open; its
-    last lines are kept)."""
-    if not gui and _STARTS[0] and "--save-state.rng" in command:
+    last lines are kept). ``saves_state``: warn if libsumo ran a simulation before."""
+    global _LIBSUMO_STARTS
+    if not gui and _LIBSUMO_STARTS and saves_state:
         warnings.warn("saving a state in a process that ran a simulation before: SUMO counts "
                       "the random draws of every simulation of the process, so the saved "
                       "state loads to other random draws than one saved by a fresh process "
                       "(save states from a fresh process for a reproducible start)",
                       stacklevel=3)
     if not gui:
-        _STARTS[0] += 1
+        _LIBSUMO_STARTS += 1
     said = staging / "sumo_start.err"
     try:
         with stderr_to(said):
