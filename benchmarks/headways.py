@@ -1,15 +1,17 @@
 """Time headways on the shipped highway against NGSIM I-80's training drivers (KS distance).
 
-Runs the shipped highway twice with the same seed, demand and duration, through the
-learned-driver API in a plain libsumo loop: once with its learned vType driven by the
-policy (the shipped 20 %), once with every vehicle SUMO's IDM (share 0). Every vehicle's
-time gap is sampled once a second where it follows at 5-15 m/s
-(:mod:`atd3_sumo.sumo.headways`); the learned drivers' samples, SUMO's IDM drivers' (share
-0 run) and the recorded followers of the training split's I-80 drivers are compared by
-their Kolmogorov-Smirnov distance to NGSIM.
+Runs the shipped highway with the same seed, demand and duration, through the
+learned-driver API in a plain libsumo loop: with its learned vType driven by the policy
+(the shipped 20 %), and with every vehicle SUMO's IDM (share 0). With ``--population P`` (a
+driver-conditioned policy) two more runs: its learned vehicles each drawn from its training
+drivers (the population), and all of them its unknown driver (``--drivers mean``, the same
+network as one homogeneous driver). Every vehicle's time gap is sampled once a second where
+it follows at 5-15 m/s (:mod:`atd3_sumo.sumo.headways`); the learned drivers' samples,
+SUMO's IDM drivers' (share 0 run) and the recorded followers of the training split's I-80
+drivers are compared by their Kolmogorov-Smirnov distance to NGSIM.
 
-    .venv/bin/python benchmarks/headways.py [--policy P] [--duration 900] [--demand-scale 1]
-        [--json runs/headways.json] [--figure docs/figures/headways.png]
+    .venv/bin/python benchmarks/headways.py [--policy P] [--population P] [--duration 900]
+        [--demand-scale 1] [--json runs/headways.json] [--figure docs/figures/headways.png]
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ LEARNED_VTYPE = "learned"
 
 
 def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, seed: int,
-               cfg: HeadwayConfig) -> dict[str, np.ndarray]:
+               cfg: HeadwayConfig, drivers_mode: str = "population") -> dict[str, np.ndarray]:
     """One highway run: time gaps of the learned drivers and of SUMO's, s."""
     import libsumo
 
@@ -46,8 +48,8 @@ def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, se
                    repr(demand_scale), "--end", repr(duration_s), "--no-step-log", "true",
                    "--no-warnings", "true"])
     try:
-        drivers = LearnedDrivers(policy, vtypes=[LEARNED_VTYPE], seed=seed) if learned \
-            else None
+        drivers = LearnedDrivers(policy, vtypes=[LEARNED_VTYPE], seed=seed,
+                                 drivers=drivers_mode) if learned else None
         sampler = HeadwaySampler(cfg)
         while libsumo.simulation.getTime() < duration_s - 1e-9:
             libsumo.simulationStep()
@@ -65,6 +67,8 @@ def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, se
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", type=Path, default=SHIPPED)
+    ap.add_argument("--population", type=Path, help="a driver-conditioned policy: adds its "
+                    "population and its unknown driver as two more sources")
     ap.add_argument("--duration", type=float, default=900.0, help="simulated s (default 900)")
     ap.add_argument("--demand-scale", type=float, default=1.0, help="factor on the demand")
     ap.add_argument("--seed", type=int, default=0)
@@ -82,8 +86,17 @@ def main(argv: list[str] | None = None) -> None:
     learned_run = sample_run(policy, True, args.duration, args.demand_scale, args.seed, cfg)
     sumo_run = sample_run(policy, False, args.duration, args.demand_scale, args.seed, cfg)
     samples = {"NGSIM I-80 training drivers": ngsim,
-               "learned drivers (shipped actor)": learned_run["learned"],
+               f"learned drivers ({args.policy.stem})": learned_run["learned"],
                "SUMO's IDM (share 0)": sumo_run["sumo"]}
+    if args.population is not None:
+        population = load_policy(args.population)
+        if population.drivers is None:
+            raise SystemExit(f"{args.population} is not a driver-conditioned policy")
+        for mode, label in (("population", "population, drivers drawn"),
+                            ("mean", "population's unknown driver, all alike")):
+            run = sample_run(population, True, args.duration, args.demand_scale, args.seed,
+                             cfg, mode)
+            samples[f"{label} ({args.population.stem})"] = run["learned"]
     ref = "NGSIM I-80 training drivers"
     empty = [name for name, h in samples.items() if not len(h)]
     if empty:
@@ -93,7 +106,7 @@ def main(argv: list[str] | None = None) -> None:
                          "max_headway_s": cfg.max_headway_s,
                          "sample_every_s": cfg.sample_every_s, "duration_s": args.duration,
                          "demand_scale": args.demand_scale, "seed": args.seed,
-                         "policy": str(args.policy)},
+                         "policy": str(args.policy), "population": str(args.population)},
               "sources": {name: {"samples": int(len(h)), "median_s": float(np.median(h)),
                                  "p10_s": float(np.quantile(h, 0.1)),
                                  "p90_s": float(np.quantile(h, 0.9)),
@@ -105,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
     args.figure.parent.mkdir(parents=True, exist_ok=True)
     plot_headways(samples, ref, args.figure)
     for name, r in result["sources"].items():
-        print(f"{name:32s} n={r['samples']:6d}  median {r['median_s']:.2f} s  "
+        print(f"{name:58s} n={r['samples']:6d}  median {r['median_s']:.2f} s  "
               f"10-90 % [{r['p10_s']:.2f}, {r['p90_s']:.2f}] s  KS to NGSIM "
               f"{r['ks_to_ngsim']:.3f}")
     print(f"wrote {args.json}, {args.figure}")

@@ -1,6 +1,8 @@
 """`atd3-sumo benchmark --quick` end to end, and the table's arithmetic."""
 
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -46,6 +48,16 @@ def test_quick_benchmark_end_to_end(cache, tmp_path, capsys):
     md = (out / "table1.md").read_text()
     assert "| ATD3-scratch |" in md and "7.55" in md and "×IDM-CMA" in md
     assert "| ATD3 |" in capsys.readouterr().out
+    # ATD3-pop under the three protocols, each beside its IDMs, in drivers.md / .json
+    drivers = json.loads((out / "drivers.json").read_text())
+    assert [(e["protocol"], e["model"]) for e in drivers] == [
+        ("population", "IDM-CMA"), ("population", "ATD3-pop, z = prior mean"),
+        ("population", "ATD3-pop, z drawn from the population"), ("personal", "IDM-CMA"),
+        ("personal", "IDM personal"), ("personal", "ATD3-pop, z personal"),
+        ("oracle", "IDM-oracle"), ("oracle", "ATD3-pop, z oracle")]
+    pop = drivers[1]["sites"]["all"]["rmspe_pct"]
+    assert pop == pytest.approx(rows.rmspe_pct_mean["ATD3-pop"], rel=1e-9)  # the table's row
+    assert "| personal | IDM personal |" in (out / "drivers.md").read_text()
     for name in ("fig4_speed.png", "fig5_6_attention.png", "runs.csv"):
         assert (out / name).stat().st_size > 0
     assert len(list((out / "models").glob("*.pt"))) == len(METHODS) - 3  # IDMs are JSON

@@ -31,7 +31,7 @@ def episodes():
 
 
 def _tensors(eps):
-    return [torch.as_tensor(np.asarray(a, dtype=np.float32)) for a in Windows.of(eps)]
+    return [torch.as_tensor(np.asarray(a, dtype=np.float32)) for a in Windows.of(eps).motion]
 
 
 def test_speed_term_is_the_closed_loop_rmspe_squared(episodes):

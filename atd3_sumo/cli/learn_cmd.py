@@ -9,18 +9,21 @@ from dataclasses import replace
 from pathlib import Path
 
 from atd3_sumo.cli import options
+from atd3_sumo.driver_population import PROTOCOLS
 
-TRAINERS = ("closed-loop", "closed-loop+td3", "td3")
+TRAINERS = ("closed-loop", "population", "closed-loop+td3", "td3")
 """closed-loop: the shipped recipe (the ATD3 actor trained on full-horizon closed-loop
-rollouts); closed-loop+td3: then TD3 from that actor (critics warmed up, actor anchored);
-td3: the paper's ATD3, TD3 from a random actor."""
+rollouts); population: the same recipe with the driver-conditioned actor (a learned vector
+per training driver); closed-loop+td3: then TD3 from that actor (critics warmed up, actor
+anchored); td3: the paper's ATD3, TD3 from a random actor."""
 
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a car-following driver on the training split")
     p.add_argument("--trainer", choices=TRAINERS, default="closed-loop",
-                   help="closed-loop (default, the shipped recipe), closed-loop+td3, or td3 "
-                        "(the paper's ATD3 from scratch)")
+                   help="closed-loop (default, the shipped recipe), population (the same with "
+                        "a driver vector per training driver), closed-loop+td3, or td3 (the "
+                        "paper's ATD3 from scratch)")
     p.add_argument("--config", type=Path,
                    help="JSON file of config fields to override (ClosedLoopConfig for "
                         "closed-loop, TD3Config for td3; for closed-loop+td3 "
@@ -36,6 +39,14 @@ def register(sub) -> None:
     p = sub.add_parser("evaluate", help="closed-loop RMSPE, spacing error and collisions")
     p.add_argument("policy", type=Path, help="policy file (.pt)")
     _add_data_args(p)
+    p.add_argument("--driver", choices=PROTOCOLS,
+                   help="what is known of each driver, beside IDMs that know as much: "
+                        "population (nothing; z = prior mean, and z drawn), personal (z and "
+                        "IDM fitted on the first --observe-s of each episode, the rest "
+                        "scored), oracle (z and IDM fitted on the scored data); default: the "
+                        "plain table")
+    p.add_argument("--observe-s", type=options.positive_float, default=10.0, metavar="K",
+                   help="personal: seconds observed per episode (default 10)")
     p.add_argument("--json", type=Path, help="write the metrics as JSON here")
     p.set_defaults(func=_evaluate)
 
@@ -133,13 +144,14 @@ def _stage_configs(args, overrides: dict):
     """The closed-loop config (None without that stage) and the TD3 fields (None without
     TD3) of ``args.trainer``; a --config a stage would refuse raises ValueError here,
     before any data is read."""
-    from atd3_sumo.training.closed_loop import ClosedLoopConfig
+    from atd3_sumo.training.closed_loop import ClosedLoopConfig, population_recipe
     from atd3_sumo.training.td3 import TD3Config
 
     both = args.trainer == "closed-loop+td3"
     cl, td3 = None, None
-    if args.trainer.startswith("closed-loop"):
-        cl = ClosedLoopConfig.from_dict({**ClosedLoopConfig().to_dict(),
+    if args.trainer.startswith("closed-loop") or args.trainer == "population":
+        base = population_recipe() if args.trainer == "population" else ClosedLoopConfig()
+        cl = ClosedLoopConfig.from_dict({**base.to_dict(),
                                          **(overrides.get("closed_loop", {}) if both
                                             else overrides)})
         if args.seed is not None:
@@ -159,7 +171,9 @@ def _train_stages(args, cl_config, td3_fields, train, validation, stop):
     both = cl_config is not None and td3_fields is not None
     if cl_config is not None:
         config = cl_config
-        print(f"training the attention actor closed loop (seed {config.seed}, "
+        what = (f"driver-conditioned attention actor (a vector of {config.actor.driver_dim} "
+                "per training driver)" if config.actor.driver_dim else "attention actor")
+        print(f"training the {what} closed loop (seed {config.seed}, "
               f"{config.updates} updates in phases {list(config.phases)} of (rollout steps, "
               f"updates)) on {len(train)} training episodes"
               f"{' and every other recorded row of their drivers' if config.all_rows else ''}"
@@ -206,13 +220,47 @@ def _evaluate(args) -> int:
     from atd3_sumo.policy_file import load_policy
 
     policy = load_policy(args.policy)
+    if args.driver not in (None, "population") and not policy.driver_dim:
+        raise ValueError(f"--driver {args.driver} fits a driver vector z, and {args.policy} is "
+                         f"not driver-conditioned (architecture {policy.spec.architecture!r})")
     episodes = _episodes(args)
+    where = (", ".join(map(str, args.data)) if args.data else f"prepared {args.split} split")
+    if args.driver is not None:
+        return _evaluate_protocol(args, policy, episodes, where)
     metrics = evaluate_by_site(policy, episodes)
-    print(format_metrics(metrics, ", ".join(map(str, args.data)) if args.data else
-                         f"prepared {args.split} split"))
+    print(format_metrics(metrics, where))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(metrics, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _evaluate_protocol(args, policy, episodes, where: str) -> int:
+    """``evaluate --driver``: one protocol's table beside IDM-CMA (calibrated once on the
+    prepared training split, then kept in the cache)."""
+    from atd3_sumo.data.paths import default_cache_dir
+    from atd3_sumo.evaluation.driver_protocols import (
+        ProtocolConfig,
+        format_protocol_table,
+        protocol_table,
+        run_protocol,
+    )
+    from atd3_sumo.training.idm_calibration import calibrate_cma_cached
+
+    train = load_prepared("train", args.cache)
+    print(f"IDM-CMA: calibrated on the {len(train)} training episodes (once; kept in the "
+          "cache)", flush=True)
+    idm = calibrate_cma_cached(train, Path(args.cache or default_cache_dir()))
+    print(f"{args.driver} protocol on {where}: {len(episodes)} episodes", flush=True)
+    rows = run_protocol(args.driver, policy, episodes, idm,
+                        ProtocolConfig(observe_s=args.observe_s))
+    table = protocol_table(rows)
+    print(format_protocol_table(table, "draws of a driver"))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"protocol": args.driver, "observe_s": args.observe_s,
+                                         "rows": table}, indent=2))
         print(f"wrote {args.json}")
     return 0
 

@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from atd3_sumo.cli import options
+from atd3_sumo.driver_population import DRIVER_MODES
 from atd3_sumo.shipped import POLICY_PATH as SHIPPED_POLICY
 from atd3_sumo.sumo.controller import ENVELOPE_MODES
 from atd3_sumo.sumo.runner import SSM_ENGINES, SSMConfig
@@ -58,6 +59,11 @@ def _envelope_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envelope", choices=ENVELOPE_MODES, default="handover",
                    help="decisions outside the policy's training envelope: 'handover' (SUMO "
                    "drives that step; default) or 'allow' (learned control, counted)")
+    p.add_argument("--drivers", choices=DRIVER_MODES, default="population",
+                   help="a driver-conditioned policy's learned vehicles: 'population' (each "
+                   "draws one of the training drivers, fixed by --seed and its id; default) or "
+                   "'mean' (all the unknown driver); a vehicle's or vType's atd3.driver "
+                   "parameter pins one")
 
 
 def _run_config(args):
@@ -67,7 +73,7 @@ def _run_config(args):
     ssm = None if args.no_ssm else SSMConfig(engine=args.ssm_engine, range_m=args.ssm_range)
     return RunConfig(seed=args.seed, share=args.share, duration_s=args.duration, csv=args.csv,
                      ssm=ssm,
-                     progress=not args.no_progress,
+                     progress=not args.no_progress, drivers=args.drivers,
                      controller=ControllerConfig(envelope=args.envelope))
 
 
@@ -135,7 +141,8 @@ def cmd_demo(args) -> int:
     from atd3_sumo.sumo.controller import ControllerConfig
     from atd3_sumo.sumo.runner import RunConfig
 
-    cfg = RunConfig(seed=args.seed, controller=ControllerConfig(envelope=args.envelope))
+    cfg = RunConfig(seed=args.seed, controller=ControllerConfig(envelope=args.envelope),
+                    drivers=args.drivers)
     return _print(run_one(DEMO_SCENARIO, _policy(None), Path(args.out), cfg,
                           demand_scale=args.demand_scale), Path(args.out))
 

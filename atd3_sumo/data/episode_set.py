@@ -93,6 +93,17 @@ class EpisodeSet:
         kw = {f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "dt_s"}
         return EpisodeSet(**kw, dt_s=self.dt_s)
 
+    def steps(self, start: int, stop: int | None = None) -> EpisodeSet:
+        """Rows ``start`` .. ``stop`` - 1 of every episode (the clock moves with ``start``)."""
+        stop = self.n_steps if stop is None else stop
+        if not 0 <= start < stop <= self.n_steps:
+            raise ValueError(f"rows {start}..{stop} are not inside episodes of "
+                             f"{self.n_steps} rows")
+        kw = {name: getattr(self, name)[:, start:stop] for name in STEP_ARRAYS}
+        kw |= {name: getattr(self, name) for name in EPISODE_ARRAYS}
+        kw["t0_s"] = self.t0_s + start * self.dt_s
+        return EpisodeSet(**kw, dt_s=self.dt_s)
+
     def where_site(self, site: str) -> EpisodeSet:
         """Episodes of one site."""
         return self.subset(self.site == site)

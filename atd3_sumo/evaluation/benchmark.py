@@ -22,7 +22,12 @@ Methods (hidden size 100, inputs (V_F, ΔV, ΔS) in SI units, as ATD3):
 - ATD3-scratch: the TD3 trainer with the attention actor, from a random actor, the paper's
   settings;
 - ATD3: TD3 started from the same seed's Attn-CL actor, critics warmed up first, the actor
-  anchored to where it started (TD3+BC form).
+  anchored to where it started (TD3+BC form);
+- ATD3-pop: the Attn-CL recipe with the driver-conditioned actor (a learned z per training
+  driver, :func:`~atd3_sumo.training.closed_loop.population_recipe`); its table row is the
+  population protocol at z = 0, and ``drivers.md`` scores it under all three protocols of
+  :mod:`atd3_sumo.evaluation.driver_protocols` beside the IDMs that know as much (IDM-CMA of
+  the same seed, IDM personal, IDM-oracle).
 RMSPE figures carry bootstrap 95 % intervals over test drivers.
 Per (method, seed) the trained model and its test metrics are kept under ``out/runs`` and
 ``out/models`` and reused by a later run with the same configuration, so a long run that
@@ -44,7 +49,15 @@ import pandas as pd
 
 from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
+from atd3_sumo.driver_population import PROTOCOLS
 from atd3_sumo.envs.rollout import DriverModel, rollout
+from atd3_sumo.evaluation.driver_protocols import (
+    ProtocolConfig,
+    RowScore,
+    format_protocol_table,
+    protocol_table,
+    run_protocol,
+)
 from atd3_sumo.evaluation.figures import plot_attention_over_time, plot_speed_traces
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams
@@ -54,9 +67,11 @@ from atd3_sumo.torch_threads import one_torch_thread
 from atd3_sumo.training.closed_loop import (
     ClosedLoopConfig,
     WindowSource,
+    population_recipe,
     train_closed_loop,
     window_source,
 )
+from atd3_sumo.training.driver_fit import DriverFitConfig
 from atd3_sumo.training.idm_calibration import (
     CMAConfig,
     GAConfig,
@@ -72,9 +87,11 @@ FINETUNE_TD3 = TD3Config.from_closed_loop()
 
 IDM_METHODS = ("IDM", "IDM-CMA", "IDM-oracle")
 METHODS = ("IDM", "IDM-CMA", "IDM-oracle", "ANN", "ANNRT", "RNN", "Attn", "Attn-CL", "DDPG",
-           "DDPGRT", "ATD3-scratch", "ATD3")
-"""Table rows, in the paper's order; IDM-CMA, IDM-oracle, Attn-CL and ATD3 from Attn-CL are
-ours, beside the paper's methods (its ATD3 is ATD3-scratch here)."""
+           "DDPGRT", "ATD3-scratch", "ATD3", "ATD3-pop")
+"""Table rows, in the paper's order; IDM-CMA, IDM-oracle, Attn-CL, ATD3 from Attn-CL and
+ATD3-pop are ours, beside the paper's methods (its ATD3 is ATD3-scratch here)."""
+CLOSED_LOOP_METHODS = ("Attn-CL", "ATD3-pop")
+"""Methods trained by :func:`~atd3_sumo.training.closed_loop.train_closed_loop`."""
 PAPER_RMSPE_PCT = {"IDM": 13.28, "ANN": 9.04, "ANNRT": 8.56, "RNN": 8.50, "Attn": 8.09,
                    "DDPG": 8.10, "DDPGRT": 7.82, "ATD3-scratch": 7.55}
 """Table 1 of Fu, Gao & Wu (NGSIM), RMSPE of speed, %; their ATD3 (TD3 from a random
@@ -117,6 +134,10 @@ class BenchmarkConfig:
     oracle_cma: CMAConfig = field(default_factory=lambda: CMAConfig(population=10,
                                                                     iterations=30))
     """IDM-oracle's CMA-ES, run once per test driver."""
+    population: ClosedLoopConfig = field(default_factory=population_recipe)
+    """ATD3-pop (its seed is replaced per run)."""
+    protocols: ProtocolConfig = field(default_factory=ProtocolConfig)
+    """ATD3-pop's three protocols (drivers.md)."""
     max_train_episodes: int | None = None
     """Use only the first this many training (and validation) episodes; None: all."""
     max_test_episodes: int | None = None
@@ -145,6 +166,10 @@ class BenchmarkConfig:
             td3_from_closed_loop=TD3Config(epochs=2, cycles_per_epoch=3, env_batch=8,
                                            updates_per_cycle=2, batch_size=16,
                                            critic_warmup_epochs=1, anchor_weight=1.0),
+            population=population_recipe(phases=((20, 2),), batch_size=8, all_rows=False,
+                                         eval_every_updates=2),
+            protocols=ProtocolConfig(population_samples=2, fit=DriverFitConfig(iterations=2),
+                                     idm_cma=CMAConfig(population=6, iterations=2)),
             max_train_episodes=8,
             max_test_episodes=4,
         )
@@ -161,6 +186,8 @@ def method_config(config: BenchmarkConfig, method: str, seed: int):
         return replace(config.oracle_cma, seed=seed)
     if method == "Attn-CL":
         return replace(config.closed_loop, seed=seed)
+    if method == "ATD3-pop":
+        return replace(config.population, seed=seed)
     if method == "ATD3":  # the actor it starts from is Attn-CL's
         return replace(config.td3_from_closed_loop, seed=seed, actor=config.closed_loop.actor)
     if method in SUPERVISED_ACTORS:
@@ -190,7 +217,7 @@ def train_method(method: str, method_cfg, splits: tuple[EpisodeSet, EpisodeSet, 
     if method in IDM_METHODS:
         result = (calibrate_ga if method == "IDM" else calibrate_cma)(train, method_cfg)
         return result.driver, time.perf_counter() - start, result.to_json()
-    if method == "Attn-CL":
+    if method in CLOSED_LOOP_METHODS:
         result = train_closed_loop(method_cfg, windows, train, validation, progress)
         record = {"history": result.history}
     elif method in SUPERVISED_ACTORS:
@@ -230,6 +257,9 @@ def _run_one(method, seed, config, splits, windows, out: Path, progress):
     train, validation, test = splits
     method_cfg = method_config(config, method, seed)
     cfg_json = {"method": _config_json(method_cfg), "code_version": __version__}
+    if method == "ATD3-pop":
+        cfg_json["protocols"] = _config_json(config.protocols)
+        cfg_json["idm_cma"] = _config_json(method_config(config, "IDM-CMA", seed))
     data_digest = hashlib.sha256("".join(s.digest() for s in splits).encode()).hexdigest()
     run_path = out / "runs" / f"{method}-seed{seed}.json"
     model_path = out / "models" / f"{method}-seed{seed}.pt"
@@ -244,6 +274,11 @@ def _run_one(method, seed, config, splits, windows, out: Path, progress):
         start_from = _run_one("Attn-CL", seed, config, splits, windows, out, progress)[1]
     driver, train_time_s, record = train_method(method, method_cfg, splits, windows,
                                                 start_from, progress)
+    if method == "ATD3-pop":  # beside IDM-CMA of the same seed
+        idm = _run_one("IDM-CMA", seed, config, splits, windows, out, progress)[1].params
+        record["protocols"] = [r.to_json() for protocol in PROTOCOLS
+                               for r in run_protocol(protocol, driver, test, idm,
+                                                     config.protocols)]
     if method not in IDM_METHODS:
         driver.save(model_path)
     result = rollout(driver, test)
@@ -268,6 +303,37 @@ def _run_one(method, seed, config, splits, windows, out: Path, progress):
                                         "driver_sums": sums, "record": record},
                                        indent=1, default=float))
     return row, driver, sums
+
+
+def protocol_rows(config: BenchmarkConfig, out: Path) -> list[RowScore]:
+    """ATD3-pop's protocol rows of every seed of ``config``, each row joined over seeds."""
+    joined: dict[tuple[str, str], RowScore] = {}
+    for seed in range(config.first_seed, config.first_seed + config.seeds):
+        record = json.loads((out / "runs" / f"ATD3-pop-seed{seed}.json").read_text())["record"]
+        for r in map(RowScore.from_json, record["protocols"]):
+            key = (r.protocol, r.model)
+            joined[key] = joined[key].join(r) if key in joined else r
+    return list(joined.values())
+
+
+def protocol_markdown(table: list[dict], header: str) -> str:
+    """The protocols' table (:func:`~atd3_sumo.evaluation.driver_protocols.protocol_table`)
+    as Markdown: per site RMSPE % (± the spread over runs) [95 % CI over drivers] and the
+    ratio to IDM-CMA on the same steps."""
+    sites = [s for s in table[0]["sites"] if s != "all"]
+    lines = [header, "", "| protocol | model | " + " | ".join(
+        f"{s} RMSPE % | ×IDM-CMA" for s in sites) + " | collisions |",
+        "|---|---|" + "---|---|" * len(sites) + "---|"]
+    for e in table:
+        cells = []
+        for s in sites:
+            c = e["sites"][s]
+            spread = f" ± {c['rmspe_pct_sd_runs']:.2f}" if e["runs"] > 1 else ""
+            cells.append(f"{c['rmspe_pct']:.2f}{spread} [{c['ci95_pct'][0]:.2f}, "
+                         f"{c['ci95_pct'][1]:.2f}] | {_fmt(c['x_idm_cma'])}")
+        lines.append(f"| {e['protocol']} | {e['model']} | " + " | ".join(cells)
+                     + f" | {e['collisions']} |")
+    return "\n".join(lines) + "\n"
 
 
 def rmspe_intervals(sums: list[dict]) -> dict[str, tuple[float, float]]:
@@ -428,5 +494,15 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
                   f"{runs.train_time_s.sum():.0f} s (this invocation: "
                   f"{time.perf_counter() - start:.0f} s, reused runs included).")
         _write_atomic(out / "table1.md", table_markdown(table, header))
+        if "ATD3-pop" in config.methods:
+            drivers = protocol_table(protocol_rows(config, out))
+            _write_atomic(out / "drivers.json", json.dumps(drivers, indent=1))
+            _write_atomic(out / "drivers.md", protocol_markdown(drivers, (
+                f"ATD3-pop under the three driver protocols, {config.seeds} seed(s) "
+                f"(± the spread over seeds, over seeds × {config.protocols.population_samples}"
+                " draws for z drawn; personal: the first "
+                f"{config.protocols.observe_s:g} s observed, the rest scored).")))
+            if progress:
+                print(format_protocol_table(drivers, "seeds"), flush=True)
         write_figures(first_seed_drivers, splits[2], out)
     return table

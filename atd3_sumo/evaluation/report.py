@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 
 from atd3_sumo.data.episode_set import EpisodeSet
@@ -102,6 +104,25 @@ def model_card(policy: Policy, metrics: dict) -> str:
                                             for s in stages if s.get("wall_s") is not None),
         f"- code version: {md.get('code_version', 'n/a')}",
     ]
+    if policy.drivers is not None:
+        pop = policy.drivers
+        sites = ", ".join(f"{n} on {site}" for site, n in
+                          sorted(Counter(pop.sites).items()))
+        lines += ["", "## Drivers", "",
+                  f"A driver-conditioned actor: besides the observations it reads a driver "
+                  f"vector z of {pop.dim} numbers. Each of the {len(pop)} training drivers "
+                  f"({sites}) has its own z, learned with the actor (an auto-decoder, prior "
+                  f"weight {cfg.get('driver_prior_weight')} on |z|²); "
+                  f"{100 * cfg.get('unknown_driver_share', 0):.0f} % of the training "
+                  "rollouts were driven with z = 0, the unknown driver (the prior mean).",
+                  "",
+                  "- evaluation without a known driver, and SUMO with `--drivers mean`: z = 0;",
+                  "- SUMO by default: each learned vehicle draws one of the training "
+                  "drivers, fixed by the run's seed and its vehicle id; a vehicle's or "
+                  "vType's `atd3.driver` parameter pins one (an id of `policy.drivers`, or "
+                  "`mean`);",
+                  "- `atd3-sumo evaluate --driver personal|oracle` fits z to observed "
+                  "driving (the actor frozen)."]
     if policy.envelope is not None:
         lines += ["", "## Training envelope", "",
                   "Decisions outside it are handed to SUMO by default (`--envelope allow` "

@@ -1,8 +1,11 @@
 """Actor networks: states (B, T, 3), already normalised -> acceleration (B,) in m/s².
 
 Every actor returns ``(accel_mps2, attention)`` where attention is β of shape (B, T) for
-attention models and None otherwise. Architectures are built from an :class:`ActorSpec`
-through :data:`ARCHITECTURES`, so a policy file can rebuild any of them by name.
+attention models and None otherwise. The driver-conditioned attention actor
+('attention-driver') also takes a driver vector z (B, D); z = 0 is the unknown driver (the
+population's prior mean), and every other actor takes no z. Architectures are built from an
+:class:`ActorSpec` through :data:`ARCHITECTURES`, so a policy file can rebuild any of them
+by name.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ class ActorSpec:
     """Everything needed to rebuild an actor network (weights aside)."""
 
     architecture: str = "attention"
-    """Key of :data:`ARCHITECTURES`: 'attention', 'mlp', 'mlp-affine' or 'gru'."""
+    """Key of :data:`ARCHITECTURES`: 'attention', 'attention-driver', 'mlp', 'mlp-affine' or
+    'gru'."""
     hidden_size: int = 100
     """Width of the hidden layer / recurrent state."""
     history_steps: int = HISTORY_STEPS
@@ -33,6 +37,9 @@ class ActorSpec:
     ensemble_size: int = 1
     """Members averaged into one decision (1: a single network). The acceleration is the
     members' mean; for attention actors β is their mean too (still a distribution)."""
+    driver_dim: int = 0
+    """Length D of the driver vector z ('attention-driver' only, which needs D >= 1; 0 for
+    every other architecture)."""
 
     def __post_init__(self):
         if self.architecture not in ARCHITECTURES:
@@ -42,6 +49,10 @@ class ActorSpec:
             raise ValueError("acceleration bounds must satisfy accel_min < 0 < accel_max")
         if self.hidden_size < 1 or self.history_steps < 1 or self.ensemble_size < 1:
             raise ValueError("hidden_size, history_steps and ensemble_size must be positive")
+        if (self.architecture == "attention-driver") != (self.driver_dim > 0):
+            raise ValueError("driver_dim must be at least 1 for the 'attention-driver' "
+                             f"architecture and 0 for any other, got {self.driver_dim} for "
+                             f"{self.architecture!r}")
 
 
 def bounded_accel(u: torch.Tensor, accel_min_mps2: float, accel_max_mps2: float) -> torch.Tensor:
@@ -71,19 +82,30 @@ class AttentionActor(nn.Module):
 
     h_j = tanh(obs_j U + h_{j-1} W), h_0 = 0; score_j = W2 tanh(W1 [h_f; h_j]) with h_f the
     final hidden state; β = softmax_j(score); c = Σ_j β_j h_j; a = tanh(c W_c) · bound.
+
+    With ``spec.driver_dim`` = D > 0 (the 'attention-driver' architecture) the driver vector
+    z is read twice: beside every observation by the encoder, [obs_j; z], so that what the
+    driver attends to may depend on who drives, and beside the context by the head, [c; z].
     """
 
     def __init__(self, spec: ActorSpec):
         super().__init__()
         self.spec = spec
-        h = spec.hidden_size
-        self.encoder = nn.RNN(N_FEATURES, h, nonlinearity="tanh", batch_first=True)
+        h, d = spec.hidden_size, spec.driver_dim
+        self.encoder = nn.RNN(N_FEATURES + d, h, nonlinearity="tanh", batch_first=True)
         self.w1 = nn.Linear(2 * h, h)
         self.w2 = nn.Linear(h, 1, bias=False)
-        self.head = nn.Linear(h, 1)
+        self.head = nn.Linear(h + d, 1)
 
-    def forward(self, states: torch.Tensor):
+    def forward(self, states: torch.Tensor, z: torch.Tensor | None = None):
         states = states[:, -self.spec.history_steps :]
+        d = self.spec.driver_dim
+        if d:
+            if z is None:
+                z = states.new_zeros(states.shape[0], d)
+            states = torch.cat([states, z[:, None].expand(-1, states.shape[1], -1)], dim=-1)
+        elif z is not None:
+            raise ValueError("this actor is not driver-conditioned: it takes no z")
         hidden, _ = self.encoder(states)  # (B, T, H)
         # W1 [h_f; h_j] = W1_f h_f + W1_j h_j + b: the h_f half once per state, not per step
         h = hidden.shape[-1]
@@ -92,6 +114,8 @@ class AttentionActor(nn.Module):
         scores = self.w2(torch.tanh(pre)).squeeze(-1)
         beta = torch.softmax(scores, dim=-1)
         context = torch.einsum("bt,bth->bh", beta, hidden)
+        if d:
+            context = torch.cat([context, z], dim=-1)
         accel = bounded_accel(self.head(context).squeeze(-1),
                               self.spec.accel_min_mps2, self.spec.accel_max_mps2)
         return accel, beta
@@ -141,6 +165,7 @@ class GRUActor(nn.Module):
 
 ARCHITECTURES: dict[str, type[nn.Module]] = {
     "attention": AttentionActor,
+    "attention-driver": AttentionActor,
     "mlp": MLPActor,
     "mlp-affine": AffineMLPActor,
     "gru": GRUActor,
@@ -162,8 +187,8 @@ class EnsembleActor(nn.Module):
         self.members = nn.ModuleList(ARCHITECTURES[spec.architecture](single)
                                      for _ in range(spec.ensemble_size))
 
-    def forward(self, states: torch.Tensor):
-        outs = [m(states) for m in self.members]
+    def forward(self, states: torch.Tensor, z: torch.Tensor | None = None):
+        outs = [m(states) if z is None else m(states, z) for m in self.members]
         accel = torch.stack([a for a, _ in outs]).mean(dim=0)
         beta = None if outs[0][1] is None else torch.stack([b for _, b in outs]).mean(dim=0)
         return accel, beta

@@ -200,6 +200,7 @@ class LearnedDriverController:
             "own_speed_mode": np.full(capacity, SUMO_SPEED_MODE, np.int64),
             "glance_left": np.zeros(capacity, np.int64),
             "last_lane": np.full(capacity, -1, np.int64),
+            "driver_z": np.zeros((capacity, max(self.policy.driver_dim, 1)), np.float32),
         }
         for name, arr in grown.items():
             if n_old:
@@ -214,9 +215,10 @@ class LearnedDriverController:
         """Learned vehicles being tracked, ascending."""
         return list(self._ids)
 
-    def register(self, vehicle: str) -> None:
+    def register(self, vehicle: str, z: np.ndarray | None = None) -> None:
         """Start tracking a learned vehicle (idempotent); its vType's parameters are read
-        now, before any zone cap changes its maximum speed."""
+        now, before any zone cap changes its maximum speed. ``z``: who drives it, for a
+        driver-conditioned policy (None: the unknown driver, z = 0)."""
         v = self.sumo.vehicle
         if vehicle in self._slot:
             return
@@ -238,6 +240,7 @@ class LearnedDriverController:
         self.last_lane[s] = -1
         self.last_leader[s] = ""
         self.stopping_for[s] = ""
+        self.driver_z[s] = 0.0 if z is None else z
         if self._subscribes:
             import traci.constants as tc
 
@@ -279,10 +282,11 @@ class LearnedDriverController:
         self.window[s, -len(obs):] = obs
         self.filled[s] = len(obs)
 
-    def sync(self, arrived, learned_departed, colliding=()) -> None:
+    def sync(self, arrived, learned_departed, colliding=(), driver_z=None) -> None:
         """Forget the vehicles that left in the last step (SUMO's arrived list: normal
         arrivals wherever the route ends, and vehicles SUMO removed) and register the
-        learned ones that departed in it; a tracked vehicle among ``colliding`` (SUMO's
+        learned ones that departed in it, with their driver vectors from ``driver_z``
+        (vehicle -> z; absent: z = 0); a tracked vehicle among ``colliding`` (SUMO's
         colliding vehicles of the step) that left was removed after its collision."""
         colliding = set(colliding)
         for vid in arrived:
@@ -290,7 +294,7 @@ class LearnedDriverController:
                 self.faults["removed_vehicles"] += 1
             self.forget(vid)
         for vid in learned_departed:
-            self.register(vid)
+            self.register(vid, None if driver_z is None else driver_z.get(vid))
 
     def _order_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         if self._order is None:
@@ -592,7 +596,8 @@ class LearnedDriverController:
                 reason[k[~inside]] = "out_of_envelope"
                 k, states = k[inside], states[inside]
         if len(k):
-            out = self.policy.act(states)
+            out = self.policy.act(states, self.driver_z[obs["slots"][k]]
+                                  if self.policy.driver_dim else None)
             valid = np.isfinite(out.accel_mps2)
             if out.attention is not None:
                 valid &= np.isfinite(out.attention).all(axis=1)

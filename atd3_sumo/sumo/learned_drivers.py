@@ -44,6 +44,7 @@ import warnings
 from collections import Counter
 from pathlib import Path
 
+from atd3_sumo.driver_population import DRIVER_MODES, MEAN_DRIVER
 from atd3_sumo.observation import FEATURES
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.controller import ControllerConfig, LearnedDriverController
@@ -59,8 +60,12 @@ from atd3_sumo.sumo.traces import TraceWriter
 from atd3_sumo.sumo.zones import ZoneSpeedCaps
 from atd3_sumo.torch_threads import one_torch_thread
 
-LEARNED_VEHICLE_COLUMNS = ("vehicle", "vtype", "selected_by", "depart_s")
+LEARNED_VEHICLE_COLUMNS = ("vehicle", "vtype", "selected_by", "depart_s", "driver",
+                           "driver_by")
 """Columns of :meth:`LearnedDrivers.learned_vehicles`."""
+DRIVER_PARAM = "atd3.driver"
+"""Vehicle or vType parameter that pins who drives a learned vehicle of a
+driver-conditioned policy: a training driver's id, or 'mean' (the unknown driver)."""
 
 
 class LearnedDrivers:
@@ -72,7 +77,7 @@ class LearnedDrivers:
                  scenario: Scenario | None = None, traces_dir: str | Path | None = None,
                  csv: bool = False, config: ControllerConfig | None = None, sumo=None,
                  device_param: bool = True, marked_ids=None, colour=None,
-                 block_steps: int = 200):
+                 block_steps: int = 200, drivers: str = "population"):
         """``vtypes`` / ``share`` / ``device_param``: which vehicles are learned (see
         LearnedSelection; ``seed`` seeds the share draw and the glance processes);
         ``overlay``: zones, ad segments and hotspot on the user's network
@@ -80,7 +85,13 @@ class LearnedDrivers:
         ``traces_dir``: folder for ``traces.parquet`` (or ``.csv``); ``marked_ids``:
         vehicle and flow ids marked with the device parameter in the route files (None:
         scanned from the simulation's route and additional files); ``colour``: a function
-        (entropies) -> RGBA rows, to colour learned vehicles each step (sumo-gui)."""
+        (entropies) -> RGBA rows, to colour learned vehicles each step (sumo-gui);
+        ``drivers``: who drives each learned vehicle of a driver-conditioned policy
+        (:data:`DRIVER_MODES`): a training driver drawn from (``seed``, vehicle id) alone,
+        so the same vehicle is the same driver in every placement of a study, or 'mean'
+        for all; the :data:`DRIVER_PARAM` parameter of a vehicle or its vType pins one."""
+        if drivers not in DRIVER_MODES:
+            raise ValueError(f"drivers must be one of {DRIVER_MODES}, got {drivers!r}")
         if sumo is None:
             import libsumo as sumo
         self.sumo = sumo
@@ -91,6 +102,8 @@ class LearnedDrivers:
                 f"the simulation steps {self.dt_s:g} s, but the policy decides every "
                 f"{policy.dt_s:g} s: " + POLICY_STEP_HINT.format(path=cfg))
         self.policy = policy
+        self.drivers = drivers
+        self.seed = seed
         self.selection = LearnedSelection(tuple(vtypes), share, seed, device_param)
         defined = set(sumo.vehicletype.getIDList())
         for t in self.selection.vtypes:
@@ -171,19 +184,23 @@ class LearnedDrivers:
             departed, arrived = sorted(now - self._present), sorted(self._present - now)
             self._present = now
         self.vehicles += len(departed)
-        learned, others = [], []
+        learned, others, driver_z = [], [], {}
         for vid in departed:
             why = self.selection.reason(sumo, vid, self.marked_ids)
             if why:
                 learned.append(vid)
-                self._learned.append((vid, sumo.vehicle.getTypeID(vid), why, t))
+                vtype = sumo.vehicle.getTypeID(vid)
+                driver, by = self._driver_of(vid, vtype)
+                if self.policy.drivers is not None:
+                    driver_z[vid] = self.policy.drivers.vector(driver)
+                self._learned.append((vid, vtype, why, t, driver, by))
                 self._learned_ids.add(vid)
             else:
                 others.append(vid)
         self.teleports += sumo.simulation.getStartingTeleportNumber()
         collisions = sumo.simulation.getCollisions()
         self.controller.sync(arrived, learned,
-                             {x for c in collisions for x in (c.collider, c.victim)})
+                             {x for c in collisions for x in (c.collider, c.victim)}, driver_z)
         self.effects.sync(arrived, others)
         self.effects.step()
         with one_torch_thread():  # commands last as long as the last call's interval
@@ -197,9 +214,32 @@ class LearnedDrivers:
                 sumo.vehicle.setColor(vid, rgba)
         return cols
 
+    def _driver_of(self, vehicle: str, vtype: str) -> tuple[str, str]:
+        """(driver, how it was chosen: 'vehicle' / 'vtype' (pinned by :data:`DRIVER_PARAM`),
+        'drawn' or 'mean'); ('', '') for a policy that is not driver-conditioned."""
+        population = self.policy.drivers
+        pinned = (self.sumo.vehicle.getParameter(vehicle, DRIVER_PARAM), "vehicle")
+        if not pinned[0]:
+            pinned = (self.sumo.vehicletype.getParameter(vtype.partition("@")[0],
+                                                         DRIVER_PARAM), "vtype")
+        if pinned[0]:
+            if population is None:
+                raise SumoConfigError(
+                    f"vehicle {vehicle!r} pins driver {pinned[0]!r} ({DRIVER_PARAM}), but the "
+                    "policy is not driver-conditioned: it has one driver only")
+            population.vector(pinned[0])  # an unknown id is an error that names the known
+            return pinned
+        if population is None:
+            return "", ""
+        if self.drivers == "mean":
+            return MEAN_DRIVER, "mean"
+        return population.draw(self.seed, vehicle), "drawn"
+
     def learned_vehicles(self):
         """Every learned driver so far: vehicle, vtype, selected_by ('vtype', 'device' or
-        'share'), depart_s (a DataFrame)."""
+        'share'), depart_s, driver (a training driver's id, 'mean', or '' for a policy that
+        is not driver-conditioned) and driver_by ('drawn', 'mean', 'vehicle' or 'vtype'
+        (pinned), or '') (a DataFrame)."""
         import pandas as pd
 
         return pd.DataFrame(self._learned, columns=list(LEARNED_VEHICLE_COLUMNS))
@@ -250,6 +290,11 @@ class LearnedDrivers:
             "learned_vehicles": learned,
             "learned_selected_by": dict(Counter(r[2] for r in self._learned)),
             "learned_share_realised": learned / departed if departed else None,
+            "learned_drivers": ({"mode": self.drivers,
+                                 "chosen_by": dict(Counter(r[5] for r in self._learned)),
+                                 "distinct": len({r[4] for r in self._learned}),
+                                 "population": len(self.policy.drivers)}
+                                if self.policy.drivers is not None else None),
             "learned_vehicle_steps": tally.vehicle_steps,
             "learned_control_steps": tally.learned_control_steps,
             "max_learned_at_once": tally.max_at_once,

@@ -122,6 +122,10 @@ class RunConfig:
     """Steps between two writes of the streamed outputs (FCD, traces)."""
     time_to_teleport_s: float = -1.0
     """SUMO's --time-to-teleport: a vehicle stuck this long jumps ahead; -1 = never."""
+    drivers: str = "population"
+    """Who drives the learned vehicles of a driver-conditioned policy: 'population' (each
+    draws a training driver, fixed by the seed and its id) or 'mean' (the unknown driver,
+    one behaviour for all); a vehicle's or vType's ``atd3.driver`` parameter pins one."""
 
     def __post_init__(self):
         if self.collision_action not in COLLISION_ACTIONS:
@@ -412,7 +416,8 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
                                      scenario=scenario, traces_dir=staging, csv=cfg.csv,
                                      config=cfg.controller, sumo=sumo,
                                      device_param=launch.device_param,
-                                     marked_ids=launch.marked_ids, colour=colour)
+                                     marked_ids=launch.marked_ids, colour=colour,
+                                     drivers=cfg.drivers)
             from tqdm import tqdm
 
             bar = tqdm(total=launch.steps, desc=f"{scenario.name}", unit="step",

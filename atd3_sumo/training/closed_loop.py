@@ -15,6 +15,12 @@ The first term is the metric itself (pooled RMSPE of speed, squared); the second
 gap to the recorded one; the barrier makes gaps under ``barrier_gap_m`` costly, and a
 collision (g <= 0) very costly, because the metric alone never sees a crash.
 
+A driver-conditioned actor (``actor.driver_dim`` > 0) is trained as an auto-decoder
+(:mod:`atd3_sumo.driver_population`): every training driver owns a vector z, learned with
+the actor; the loss adds ``driver_prior_weight`` · mean |z|² (a Gaussian prior on z), and a
+share ``unknown_driver_share`` of the rollouts is driven with z = 0, so the prior mean is a
+trained unknown driver (what the validation, and the population protocol, use).
+
 Training runs in phases of growing rollout length (short rollouts are cheap and teach the
 basic response; the last phase rolls out the full 40 s). After every ``eval_every_updates``
 updates the actor drives the validation episodes; the actor kept is the one with the
@@ -26,7 +32,7 @@ from __future__ import annotations
 import copy
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -36,6 +42,7 @@ from tqdm.auto import tqdm
 
 from atd3_sumo import __version__
 from atd3_sumo.data.episode_set import EpisodeSet
+from atd3_sumo.driver_population import DriverPopulation
 from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
@@ -87,6 +94,15 @@ class ClosedLoopConfig:
     segments too), not only from their 410-row episodes."""
     eval_every_updates: int = 100
     """Validation rollouts after every this many updates (and at the end)."""
+    unknown_driver_share: float = 0.25
+    """Driver-conditioned actors: share of the rollouts driven with z = 0, the unknown
+    driver (the prior mean)."""
+    driver_prior_weight: float = 1e-3
+    """Driver-conditioned actors: weight of the prior penalty, the mean |z|² of a batch's
+    drivers (a prior N(0, I) on z up to scale)."""
+    driver_lr: float = 1e-2
+    """Driver-conditioned actors: Adam step size of the drivers' vectors at the start (each
+    driver is in few batches, so its vector moves faster than the shared weights)."""
     seed: int = 0
     """Seeds weight initialisation and batch order: the same seed gives the same actor."""
 
@@ -98,6 +114,10 @@ class ClosedLoopConfig:
                 raise ValueError(f"{name} must be at least 1")
         if not 0 < self.final_lr_fraction <= 1:
             raise ValueError("final_lr_fraction must be in (0, 1]")
+        if not 0 <= self.unknown_driver_share < 1:
+            raise ValueError("unknown_driver_share must be in [0, 1)")
+        if self.driver_prior_weight < 0 or self.driver_lr <= 0:
+            raise ValueError("driver_prior_weight must be >= 0 and driver_lr > 0")
 
     @property
     def updates(self) -> int:
@@ -124,6 +144,18 @@ class ClosedLoopConfig:
             raise ValueError(f"not a closed-loop configuration: {exc}") from exc
 
 
+def population_recipe(**overrides) -> ClosedLoopConfig:
+    """The shipped recipe with the driver-conditioned actor: the same network, rollouts and
+    loss, plus a learned vector z per training driver (an auto-decoder)."""
+    base = ClosedLoopConfig()
+    actor = replace(base.actor, architecture="attention-driver", driver_dim=POPULATION_DRIVER_DIM)
+    return replace(base, actor=actor, **overrides)
+
+
+POPULATION_DRIVER_DIM = 8
+"""D of the population recipe's driver vector."""
+
+
 @dataclass(frozen=True)
 class ClosedLoopResult:
     """A trained actor and its training record."""
@@ -138,16 +170,25 @@ class ClosedLoopResult:
 
 
 class Windows(NamedTuple):
-    """Training windows of one length: observed speed, leader speed and gap, (N, rows)."""
+    """Training windows of one length: observed speed, leader speed and gap, (N, rows), and
+    whose they are, (N,)."""
 
     speed_mps: np.ndarray
     leader_speed_mps: np.ndarray
     gap_m: np.ndarray
+    driver_id: np.ndarray
+    site: np.ndarray
 
     @classmethod
     def of(cls, episodes: EpisodeSet) -> Windows:
         """The windows of an episode set (e.g. :func:`atd3_sumo.data.windows.split_windows`)."""
-        return cls(episodes.speed_mps, episodes.leader_speed_mps, episodes.gap_m)
+        return cls(episodes.speed_mps, episodes.leader_speed_mps, episodes.gap_m,
+                   episodes.driver_id, episodes.site)
+
+    @property
+    def motion(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(speed, leader speed, gap), what a rollout reads."""
+        return self.speed_mps, self.leader_speed_mps, self.gap_m
 
 
 WindowSource = Callable[[int], Windows]
@@ -163,7 +204,9 @@ def episode_windows(episodes: EpisodeSet, stride: int) -> WindowSource:
                              f"window of {rows}")
         starts = np.arange(0, episodes.n_steps - rows + 1, stride)
         idx = starts[:, None] + np.arange(rows)[None, :]
-        return Windows(*(np.asarray(a)[:, idx].reshape(-1, rows) for a in Windows.of(episodes)))
+        whole = Windows.of(episodes)
+        return Windows(*(np.asarray(a)[:, idx].reshape(-1, rows) for a in whole.motion),
+                       np.repeat(whole.driver_id, len(starts)), np.repeat(whole.site, len(starts)))
 
     return windows
 
@@ -191,23 +234,33 @@ def window_source(config: ClosedLoopConfig, train: EpisodeSet, cache_dir=None) -
     return episode_windows(train, config.window_stride_steps)
 
 
-def rollout_loss(actor, normalizer, speed_mps: torch.Tensor, leader_speed_mps: torch.Tensor,
-                 gap_m: torch.Tensor, history: int, dt_s: float,
-                 loss: RolloutLoss) -> tuple[torch.Tensor, dict]:
-    """The closed-loop loss of windows (B, history + S) and its terms as floats."""
+def simulate(actor, normalizer, speed_mps: torch.Tensor, leader_speed_mps: torch.Tensor,
+             gap_m: torch.Tensor, history: int, dt_s: float,
+             z: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Differentiable closed-loop replay of windows (B, history + S): the first ``history``
+    rows observed, then the actor's own (speed m/s, gap m), each (B, S). ``z``: the driver
+    vector of every row, (B, D), for a driver-conditioned actor."""
     window = make_observation(speed_mps[:, :history], leader_speed_mps[:, :history],
                               gap_m[:, :history])
     v, gap = speed_mps[:, history - 1], gap_m[:, history - 1]
     speeds, gaps = [], []
     for k in range(history - 1, speed_mps.shape[1] - 1):
-        accel, _ = actor(normalizer(window))
+        accel, _ = actor(normalizer(window)) if z is None else actor(normalizer(window), z)
         v, gap, _ = kinematic_step(v, gap, leader_speed_mps[:, k] - v,
                                    leader_speed_mps[:, k + 1], accel, dt_s)
         window = torch.cat([window[:, 1:], make_observation(v, leader_speed_mps[:, k + 1],
                                                             gap)[:, None]], dim=1)
         speeds.append(v)
         gaps.append(gap)
-    v_sim, g_sim = torch.stack(speeds, dim=1), torch.stack(gaps, dim=1)
+    return torch.stack(speeds, dim=1), torch.stack(gaps, dim=1)
+
+
+def rollout_loss(actor, normalizer, speed_mps: torch.Tensor, leader_speed_mps: torch.Tensor,
+                 gap_m: torch.Tensor, history: int, dt_s: float, loss: RolloutLoss,
+                 z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+    """The closed-loop loss of windows (B, history + S) and its terms as floats."""
+    v_sim, g_sim = simulate(actor, normalizer, speed_mps, leader_speed_mps, gap_m, history,
+                            dt_s, z)
     v_obs, g_obs = speed_mps[:, history:], gap_m[:, history:]
     speed_term = ((v_sim - v_obs) ** 2).sum() / (v_obs**2).sum()
     gap_term = ((g_sim - g_obs) ** 2).sum() / (g_obs**2).sum()
@@ -243,14 +296,19 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
     T = warmup_steps(config.actor.history_steps)
     normalizer = fit_normalizer(train)
     actor = build_actor(config.actor)
-    optimiser = torch.optim.Adam(actor.parameters(), lr=config.learning_rate)
+    drivers = _DriverVectors(config, windows, T, generator) if config.actor.driver_dim else None
+    groups = [{"params": actor.parameters()}]
+    if drivers is not None:
+        groups.append({"params": [drivers.z], "lr": config.driver_lr})
+    optimiser = torch.optim.Adam(groups, lr=config.learning_rate)
     f, total = config.final_lr_fraction, config.updates
     schedule = torch.optim.lr_scheduler.LambdaLR(
         optimiser, lambda k: f + (1 - f) * 0.5 * (1 + np.cos(np.pi * min(k, total) / total)))
     policy = Policy(actor, config.actor, normalizer, dt_s=train.dt_s,
                     envelope=TrainingEnvelope.of(train))
     history: list[dict] = []
-    best = {"key": (np.inf, np.inf), "state": copy.deepcopy(actor.state_dict()), "update": 0}
+    best = {"key": (np.inf, np.inf), "state": copy.deepcopy(actor.state_dict()), "update": 0,
+            "z": None if drivers is None else drivers.z.detach().clone()}
     update = 0
     train_digest = train.digest()
     ckpt_path = Path(out_dir) / "checkpoint.pt" if out_dir else None
@@ -263,6 +321,8 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
             raise ValueError(f"{ckpt_path} was written by another trainer, config or "
                              "training data")
         actor.load_state_dict(ckpt["actor"])
+        if drivers is not None:
+            drivers.z.data.copy_(ckpt["drivers_z"])
         optimiser.load_state_dict(ckpt["optimiser"])
         schedule.load_state_dict(ckpt["schedule"])
         generator.set_state(ckpt["generator"])
@@ -276,13 +336,19 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
             done += n_updates
             continue
         w = windows(T + steps)
-        data = [torch.from_numpy(np.asarray(a, dtype=np.float32)) for a in w]
+        data = [torch.from_numpy(np.asarray(a, dtype=np.float32)) for a in w.motion]
+        owner = None if drivers is None else drivers.index_of(w.driver_id)
         terms: list[dict] = []
         for _ in range(update - done, n_updates):
             pick = torch.randint(len(data[0]), (config.batch_size,), generator=generator)
             actor.train()
+            z = None if drivers is None else drivers.batch(owner[pick], generator)
             loss, parts = rollout_loss(actor, normalizer, *(d[pick] for d in data), T,
-                                       train.dt_s, config.loss)
+                                       train.dt_s, config.loss, z)
+            if drivers is not None:
+                prior = config.driver_prior_weight * (drivers.z[owner[pick]] ** 2).sum(-1).mean()
+                loss = loss + prior
+                parts["prior"] = prior.item()
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(actor.parameters(), config.grad_clip_norm)
@@ -304,13 +370,15 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                 key = (metrics.collisions, metrics.rmspe)
                 if key < best["key"]:
                     best = {"key": key, "state": copy.deepcopy(actor.state_dict()),
-                            "update": update}
+                            "update": update,
+                            "z": None if drivers is None else drivers.z.detach().clone()}
                 bar.set_postfix(val_rmspe=f"{100 * metrics.rmspe:.2f}%",
                                 best=f"{100 * best['key'][1]:.2f}%")
                 if ckpt_path is not None:
                     save_checkpoint(ckpt_path, {
                         "trainer": "closed_loop", "config": config.to_dict(),
                         "train_digest": train_digest, "actor": actor.state_dict(),
+                        "drivers_z": None if drivers is None else drivers.z.detach(),
                         "optimiser": optimiser.state_dict(), "schedule": schedule.state_dict(),
                         "generator": generator.get_state(),
                         "torch_rng": torch.get_rng_state(), "history": history, "best": best,
@@ -323,6 +391,8 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
     bar.close()
     actor.load_state_dict(best["state"])
     actor.eval()
+    if drivers is not None:
+        policy.drivers = DriverPopulation(drivers.ids, drivers.sites, best["z"].numpy())
     wall_s = time.perf_counter() - start
     policy.metadata = {
         "trainer": "closed-loop rollouts (differentiable replay)",
@@ -337,4 +407,30 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
         "code_version": __version__,
     }
     return ClosedLoopResult(policy, history, wall_s)
+
+
+class _DriverVectors:
+    """The auto-decoder's table: one learned z per driver of the training windows."""
+
+    def __init__(self, config: ClosedLoopConfig, windows: WindowSource, history: int,
+                 generator: torch.Generator):
+        site_of: dict[str, str] = {}
+        for steps, _ in config.phases:  # every phase's windows, so none has an unknown owner
+            w = windows(history + steps)
+            site_of.update(zip(w.driver_id.tolist(), w.site.tolist(), strict=True))
+        self.ids = tuple(sorted(site_of))
+        self.sites = tuple(site_of[d] for d in self.ids)
+        self._row = {d: i for i, d in enumerate(self.ids)}
+        self.unknown_share = config.unknown_driver_share
+        self.z = torch.nn.Parameter(0.01 * torch.randn(len(self.ids), config.actor.driver_dim,
+                                                       generator=generator))
+
+    def index_of(self, driver_ids: np.ndarray) -> torch.Tensor:
+        """Rows of the table of each window's driver, (N,)."""
+        return torch.tensor([self._row[d] for d in driver_ids.tolist()], dtype=torch.long)
+
+    def batch(self, rows: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """z of a batch's drivers, each replaced by 0 (unknown) with the configured share."""
+        known = torch.rand(len(rows), generator=generator) >= self.unknown_share
+        return self.z[rows] * known[:, None].to(self.z.dtype)
 

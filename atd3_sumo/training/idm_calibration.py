@@ -13,9 +13,12 @@ reported beside it as the stronger optimiser.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import random
 import time
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
 
 import cma
 import numpy as np
@@ -213,10 +216,12 @@ def calibrate_ga(episodes: EpisodeSet, config: GAConfig = GAConfig(),
 
 
 def calibrate_cma(episodes: EpisodeSet, config: CMAConfig = CMAConfig(),
-                  history: int = HISTORY_STEPS) -> CalibrationResult:
-    """Calibrate IDM with CMA-ES from the default IDM; minimises pooled closed-loop RMSPE."""
+                  history: int = HISTORY_STEPS,
+                  start_from: IDMParams | None = None) -> CalibrationResult:
+    """Calibrate IDM with CMA-ES from ``start_from`` (default: the default IDM); minimises
+    pooled closed-loop RMSPE."""
     start = time.perf_counter()
-    x0 = unit_from_params(IDMParams())
+    x0 = unit_from_params(start_from or IDMParams())
     initial = float(population_rmspe(x0, episodes, history)[0])
     es = cma.CMAEvolutionStrategy(x0, config.sigma0, {
         "bounds": [0.0, 1.0], "popsize": config.population, "seed": config.seed + 1,
@@ -232,6 +237,23 @@ def calibrate_cma(episodes: EpisodeSet, config: CMAConfig = CMAConfig(),
         trace.append(best_f)
     return CalibrationResult(params_from_unit(best_x), best_f, initial, trace,
                              int(es.countevals), time.perf_counter() - start, "cma-es")
+
+
+def calibrate_cma_cached(episodes: EpisodeSet, cache_dir: str | Path,
+                         config: CMAConfig = CMAConfig(),
+                         history: int = HISTORY_STEPS) -> IDMParams:
+    """:func:`calibrate_cma`'s parameters, kept in ``cache_dir`` under a name that holds the
+    episodes' digest and the search settings, so the same calibration runs once."""
+    key = hashlib.sha256(json.dumps([episodes.digest(), asdict(config), history]).encode())
+    path = Path(cache_dir) / f"idm_cma-{key.hexdigest()[:16]}.json"
+    if path.is_file():
+        return IDMParams(**json.loads(path.read_text())["params"])
+    result = calibrate_cma(episodes, config, history)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result.to_json(), indent=1))
+    tmp.replace(path)
+    return result.params
 
 
 def calibrate_per_driver(episodes: EpisodeSet, config: CMAConfig = CMAConfig(),

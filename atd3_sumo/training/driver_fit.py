@@ -1,0 +1,92 @@
+"""Infer who is driving: fit driver vectors z to observed driving, the actor frozen.
+
+For each group of episodes (one episode, or all of one driver's), z is the maximum a
+posteriori vector under the training objective: the closed-loop loss of the group's
+rollouts (the actor drives from the observed warm-up, only the leader is replayed, as in
+training) plus the training prior's penalty ``prior_weight`` · |z|². Groups are independent,
+so all of them are fitted at once in one batched rollout per iteration.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from atd3_sumo.data.episode_set import EpisodeSet
+from atd3_sumo.observation import warmup_steps
+from atd3_sumo.policy_file import Policy
+from atd3_sumo.torch_threads import one_torch_thread
+from atd3_sumo.training.closed_loop import RolloutLoss, simulate
+
+
+@dataclass(frozen=True)
+class DriverFitConfig:
+    """Gradient fit of driver vectors."""
+
+    iterations: int = 60
+    """Adam steps."""
+    learning_rate: float = 0.1
+    """Adam step size, in units of z."""
+    prior_weight: float = 1e-3
+    """Weight of |z|² per group (the training recipe's ``driver_prior_weight``)."""
+    loss: RolloutLoss = RolloutLoss(barrier_gap_m=0.5)
+    """Gap barrier of the fit (the shipped recipe's): a z that crashes is not a driver."""
+
+    def __post_init__(self):
+        if self.iterations < 1 or self.learning_rate <= 0 or self.prior_weight < 0:
+            raise ValueError("iterations >= 1, learning_rate > 0 and prior_weight >= 0 needed")
+
+
+@contextmanager
+def _frozen(module: torch.nn.Module):
+    """No gradients for the module's weights inside (they are not fitted)."""
+    flags = [p.requires_grad for p in module.parameters()]
+    for p in module.parameters():
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(module.parameters(), flags, strict=True):
+            p.requires_grad_(flag)
+
+
+def fit_driver_vectors(policy: Policy, episodes: EpisodeSet, groups: np.ndarray,
+                       config: DriverFitConfig = DriverFitConfig()) -> dict[str, np.ndarray]:
+    """z per group label, fitted on the episodes' rollouts (warm-up on the first T rows,
+    every later row simulated); ``groups`` labels each episode, (N,)."""
+    if not policy.driver_dim:
+        raise ValueError("this policy is not driver-conditioned: it has no z to fit")
+    groups = np.asarray(groups).astype(str)
+    if groups.shape != (len(episodes),):
+        raise ValueError(f"one group label per episode is needed, got {groups.shape}")
+    T = warmup_steps(policy.history_steps)
+    if episodes.n_steps <= T:
+        raise ValueError(f"fitting z needs more than the {T} warm-up rows, got "
+                         f"{episodes.n_steps}")
+    labels, owner = np.unique(groups, return_inverse=True)
+    owner_t = torch.from_numpy(owner)
+    speed, leader, gap = (torch.from_numpy(np.asarray(a, dtype=np.float32)) for a in
+                          (episodes.speed_mps, episodes.leader_speed_mps, episodes.gap_m))
+    v_obs = speed[:, T:]
+    obs_sq = torch.zeros(len(labels)).index_add_(0, owner_t, (v_obs**2).sum(1))
+    steps = torch.zeros(len(labels)).index_add_(0, owner_t, torch.full((len(owner),),
+                                                                        float(v_obs.shape[1])))
+    z = torch.zeros(len(labels), policy.driver_dim, requires_grad=True)
+    optimiser = torch.optim.Adam([z], lr=config.learning_rate)
+    with one_torch_thread(), _frozen(policy.actor):
+        for _ in range(config.iterations):
+            v_sim, g_sim = simulate(policy.actor, policy.normalizer, speed, leader, gap, T,
+                                    episodes.dt_s, z[owner_t])
+            err = torch.zeros(len(labels)).index_add(0, owner_t, ((v_sim - v_obs) ** 2).sum(1))
+            short = (torch.relu(config.loss.barrier_gap_m - g_sim) ** 2).sum(1)
+            barrier = torch.zeros(len(labels)).index_add(0, owner_t, short) / steps
+            loss = (err / obs_sq + config.loss.barrier_weight * barrier
+                    + config.prior_weight * (z**2).sum(1)).sum()
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+    fitted = z.detach().numpy().astype(np.float32)
+    return {str(label): fitted[i] for i, label in enumerate(labels)}
