@@ -94,13 +94,15 @@ class ClosedLoopConfig:
     segments too), not only from their 410-row episodes."""
     eval_every_updates: int = 100
     """Validation rollouts after every this many updates (and at the end)."""
-    unknown_driver_share: float = 0.25
+    unknown_driver_share: float = 0.5
     """Driver-conditioned actors: share of the rollouts driven with z = 0, the unknown
     driver (the prior mean)."""
-    driver_prior_weight: float = 1e-3
+    driver_prior_weight: float = 1e-4
     """Driver-conditioned actors: weight of the prior penalty, the mean |z|² of a batch's
-    drivers (a prior N(0, I) on z up to scale)."""
-    driver_lr: float = 1e-2
+    drivers (a prior N(0, I) on z up to scale). With 1e-3 (and unknown share 0.25, driver
+    lr 1e-2, changed together) |z|² stayed near 0.1, the unknown driver scored 0.96× IDM-CMA
+    on I-80 and the oracle fit 0.81×; these defaults gave 0.93× and 0.72× (seed 0)."""
+    driver_lr: float = 3e-2
     """Driver-conditioned actors: Adam step size of the drivers' vectors at the start (each
     driver is in few batches, so its vector moves faster than the shared weights)."""
     seed: int = 0

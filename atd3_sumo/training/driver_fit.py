@@ -1,10 +1,14 @@
 """Infer who is driving: fit driver vectors z to observed driving, the actor frozen.
 
-For each group of episodes (one episode, or all of one driver's), z is the maximum a
-posteriori vector under the training objective: the closed-loop loss of the group's
-rollouts (the actor drives from the observed warm-up, only the leader is replayed, as in
-training) plus the training prior's penalty ``prior_weight`` · |z|². Groups are independent,
-so all of them are fitted at once in one batched rollout per iteration.
+For each group of episodes (one episode, or all of one driver's), z minimises the
+closed-loop loss of the group's rollouts (the actor drives from the observed warm-up, only
+the leader is replayed, as in training: RMSPE² of speed plus the gap barrier) plus a prior
+penalty ``prior_weight`` · |z|². The data term counts as many times as the group has
+10-s stretches of scored driving, so the prior weighs less the more is observed (a
+maximum a posteriori estimate). The weight was chosen on the validation drivers for the
+personal protocol (10 s observed): 0.03 fitted better than 1e-3 and 1e-2 there, and the
+policy's own training weight (1e-4) fitted worse than z = 0. Groups are independent, so all
+of them are fitted at once in one batched rollout per iteration.
 """
 
 from __future__ import annotations
@@ -26,18 +30,22 @@ from atd3_sumo.training.closed_loop import RolloutLoss, simulate
 class DriverFitConfig:
     """Gradient fit of driver vectors."""
 
-    iterations: int = 60
-    """Adam steps."""
+    iterations: int = 30
+    """Adam steps (30 fitted the validation drivers as well as 60)."""
     learning_rate: float = 0.1
     """Adam step size, in units of z."""
-    prior_weight: float = 1e-3
-    """Weight of |z|² per group (the training recipe's ``driver_prior_weight``)."""
+    prior_weight: float = 0.03
+    """Weight of |z|² per group, against the RMSPE² of each 10 s of its driving."""
+    stretch_steps: int = 100
+    """Steps of driving that count once in the data term (10 s, the training rollouts')."""
     loss: RolloutLoss = RolloutLoss(barrier_gap_m=0.5)
     """Gap barrier of the fit (the shipped recipe's): a z that crashes is not a driver."""
 
     def __post_init__(self):
-        if self.iterations < 1 or self.learning_rate <= 0 or self.prior_weight < 0:
-            raise ValueError("iterations >= 1, learning_rate > 0 and prior_weight >= 0 needed")
+        if (self.iterations < 1 or self.learning_rate <= 0 or self.prior_weight < 0
+                or self.stretch_steps < 1):
+            raise ValueError("iterations >= 1, learning_rate > 0, prior_weight >= 0 and "
+                             "stretch_steps >= 1 needed")
 
 
 @contextmanager
@@ -74,6 +82,7 @@ def fit_driver_vectors(policy: Policy, episodes: EpisodeSet, groups: np.ndarray,
     obs_sq = torch.zeros(len(labels)).index_add_(0, owner_t, (v_obs**2).sum(1))
     steps = torch.zeros(len(labels)).index_add_(0, owner_t, torch.full((len(owner),),
                                                                         float(v_obs.shape[1])))
+    stretches = steps / config.stretch_steps
     z = torch.zeros(len(labels), policy.driver_dim, requires_grad=True)
     optimiser = torch.optim.Adam([z], lr=config.learning_rate)
     with one_torch_thread(), _frozen(policy.actor):
@@ -83,7 +92,7 @@ def fit_driver_vectors(policy: Policy, episodes: EpisodeSet, groups: np.ndarray,
             err = torch.zeros(len(labels)).index_add(0, owner_t, ((v_sim - v_obs) ** 2).sum(1))
             short = (torch.relu(config.loss.barrier_gap_m - g_sim) ** 2).sum(1)
             barrier = torch.zeros(len(labels)).index_add(0, owner_t, short) / steps
-            loss = (err / obs_sq + config.loss.barrier_weight * barrier
+            loss = (stretches * (err / obs_sq + config.loss.barrier_weight * barrier)
                     + config.prior_weight * (z**2).sum(1)).sum()
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
