@@ -2,7 +2,9 @@
 
 A car-following model must also make the right traffic. This script runs the ring scenario
 twice with the same seed and duration (every vehicle learned, then every vehicle SUMO's
-IDM) and measures each run's waves after a transient with ``atd3_sumo.evaluation.ring_waves``
+IDM; with ``--population P``, a driver-conditioned policy, a third run in which every
+vehicle is one of its training drivers, drawn by seed and vehicle id) and measures each
+run's waves after a transient with ``atd3_sumo.evaluation.ring_waves``
 (their spread around the ring, whether they stop and go, their speed).
 
 Writes ``ring_waves.json`` (both figures) into --out and the space-time plot to --figure.
@@ -53,6 +55,8 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", type=Path, default=SHIPPED, help="policy of the learned "
                     "drivers (default: the shipped one)")
+    ap.add_argument("--population", type=Path, help="a driver-conditioned policy: a third "
+                    "run with its population of drivers")
     ap.add_argument("--scenario", default="ring", help="ring scenario (default: ring)")
     ap.add_argument("--duration", type=float, default=600.0, help="simulated s (default 600)")
     ap.add_argument("--transient", type=float, default=180.0,
@@ -73,18 +77,22 @@ def main(argv: list[str] | None = None) -> None:
     corridor = Corridor.of(scenario)
     policy = load_policy(args.policy)
     measures, fields = {}, {}
-    for name, share in (("learned", 1.0), ("SUMO IDM", 0.0)):
-        run_dir = args.out / ("learned" if share else "idm")
-        run_scenario(scenario, policy, run_dir, RunConfig(seed=args.seed, share=share,
-                                                          duration_s=args.duration,
-                                                          progress=False))
+    runs = [("learned", policy, 1.0, "learned"), ("SUMO IDM", policy, 0.0, "idm")]
+    if args.population is not None:
+        runs.append(("population", load_policy(args.population), 1.0, "population"))
+    for name, driving, share, folder in runs:
+        run_dir = args.out / folder
+        run_scenario(scenario, driving, run_dir, RunConfig(seed=args.seed, share=share,
+                                                           duration_s=args.duration,
+                                                           progress=False))
         measures[name], fields[name] = measure_run(run_dir, corridor, args.transient)
     report = {"scenario": scenario.name, "circumference_m": corridor.total_m,
               "vehicles": sum(g.count for g in scenario.initial_vehicles),
               "policy": str(args.policy), "seed": args.seed, "duration_s": args.duration,
               "transient_s": args.transient, "wave_sd_threshold_mps": WAVE_SD_MPS,
               "stop_speed_mps": STOP_SPEED_MPS, "learned": measures["learned"],
-              "idm": measures["SUMO IDM"]}
+              "idm": measures["SUMO IDM"], "population": measures.get("population"),
+              "population_policy": None if args.population is None else str(args.population)}
     (args.out / "ring_waves.json").write_text(json.dumps(report, indent=2) + "\n")
     figure = args.figure or args.out / "ring_spacetime.png"
     figure.parent.mkdir(parents=True, exist_ok=True)

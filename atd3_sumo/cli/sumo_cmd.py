@@ -59,10 +59,14 @@ def _envelope_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envelope", choices=ENVELOPE_MODES, default="handover",
                    help="decisions outside the policy's training envelope: 'handover' (SUMO "
                    "drives that step; default) or 'allow' (learned control, counted)")
+    _drivers_option(p)
+
+
+def _drivers_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drivers", choices=DRIVER_MODES, default="population",
                    help="a driver-conditioned policy's learned vehicles: 'population' (each "
-                   "draws one of the training drivers, fixed by --seed and its id; default) or "
-                   "'mean' (all the unknown driver); a vehicle's or vType's atd3.driver "
+                   "draws one of the training drivers, fixed by the seed and its id; default) "
+                   "or 'mean' (all the unknown driver); a vehicle's or vType's atd3.driver "
                    "parameter pins one")
 
 
@@ -164,7 +168,8 @@ def cmd_zones(args) -> int:
                       demand_scales=tuple(args.demand_scale), shares=tuple(args.shares),
                       warmup_s=args.warmup, settle_s=args.settle, measured_s=args.measure,
                       ssm=SSMConfig(engine=args.ssm_engine) if args.ssm_engine
-                      else defaults.ssm, keep_outputs=args.keep_outputs)
+                      else defaults.ssm, keep_outputs=args.keep_outputs,
+                      drivers=args.drivers)
     parallel = ParallelConfig(workers=args.workers, address=args.address,
                               progress=not args.no_progress)
     policy = Path(args.policy) if args.policy else SHIPPED_POLICY
@@ -263,4 +268,5 @@ def register(subparsers) -> None:
     p.add_argument("--keep-outputs", action="store_true", help="keep every run's SUMO outputs "
                    "under OUT/runs/ (large)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _drivers_option(p)
     p.set_defaults(func=cmd_zones)

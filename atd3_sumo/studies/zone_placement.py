@@ -41,6 +41,7 @@ from pathlib import Path
 import pandas as pd
 
 from atd3_sumo import __version__
+from atd3_sumo.driver_population import DRIVER_MODES
 from atd3_sumo.paired_stats import StatsConfig
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.shipped import PACKAGE_DIR
@@ -119,6 +120,9 @@ class StudyConfig:
     """Conflict engine, thresholds (TTC, DRAC, PET) and scan range; SSAM's are added."""
     stats: StatsConfig = field(default_factory=StatsConfig)
     """Confidence intervals, tests and the power line over seeds."""
+    drivers: str = "population"
+    """Who drives the learned vehicles of a driver-conditioned policy: 'population' (each a
+    training driver drawn by seed and vehicle id, the same in every placement) or 'mean'."""
     keep_outputs: bool = False
     """Keep every run's outputs under ``<out>/runs/<key>/`` (traces, the hotspot's FCD,
     conflicts; SUMO's detector, edge, trip and summary outputs in ``measurements/``; the
@@ -127,6 +131,8 @@ class StudyConfig:
     def __post_init__(self):
         if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
             raise ValueError(f"seeds must be distinct and non-negative: {self.seeds}")
+        if self.drivers not in DRIVER_MODES:
+            raise ValueError(f"drivers must be one of {DRIVER_MODES}, got {self.drivers!r}")
         if any(not o >= 0 for o in self.offsets_s):
             raise ValueError(f"offsets must not be negative: {self.offsets_s}")
         if not self.demand_scales or any(not (d > 0 and math.isfinite(d))
@@ -247,7 +253,8 @@ def warmup_key(spec: RunSpec, cfg: StudyConfig, scenario_digest: str, policy_dig
                code: str) -> str:
     """Cache key of the warm-up a run starts from (its seed, demand and share)."""
     digest = _digest({"scenario": scenario_digest, "start": spec.start,
-                      "warmup_s": cfg.warmup_s, "policy_sha256": policy_digest, "code": code})
+                      "warmup_s": cfg.warmup_s, "policy_sha256": policy_digest,
+                      "drivers": cfg.drivers, "code": code})
     return (f"warmup-demand{spec.demand_scale:g}-share{spec.share:g}-seed{spec.seed}-"
             f"{digest[:12]}")
 
@@ -260,7 +267,7 @@ def run_key(spec: RunSpec, cfg: StudyConfig, overlay: dict, sites: Sites, warmup
         "settle_s": cfg.settle_s, "measured_s": cfg.measured_s,
         "detector_period_s": cfg.detector_period_s,
         "occupancy_period_s": cfg.occupancy_period_s, "ssm": asdict(cfg.ssm),
-        "policy_sha256": policy_digest, "code": code})
+        "policy_sha256": policy_digest, "drivers": cfg.drivers, "code": code})
     name = "no-zone" if spec.offset_s is None else f"offset{spec.offset_s:g}s"
     return (f"{name}-demand{spec.demand_scale:g}-share{spec.share:g}-seed{spec.seed}-"
             f"{digest[:12]}")
@@ -442,7 +449,7 @@ def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: s
     warm_jobs = {warm_keys[(d, share, seed)]: {
         "overlay": overlays[None], "demand_scale": d, "code": code,
         "run_cfg": RunConfig(seed=seed, share=share, duration_s=cfg.warmup_s, progress=False,
-                             ssm=None)} for d, share, seed in starts}
+                             ssm=None, drivers=cfg.drivers)} for d, share, seed in starts}
     states, results = ResultCache(out_dir / "states"), ResultCache(out_dir / "runs")
     run_keys = {spec: run_key(spec, cfg, overlays[spec.offset_s], sites,
                               warm_keys[spec.start], policy_digest, code) for spec in specs}
@@ -456,7 +463,7 @@ def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: s
                                            desc="warm-ups", fresh_process=True),
                         strict=True))
         run_cfg = RunConfig(duration_s=cfg.settle_s + cfg.measured_s, progress=False,
-                            ssm=cfg.run_ssm())
+                            ssm=cfg.run_ssm(), drivers=cfg.drivers)
         jobs = {}
         for spec in specs:
             w = warm[warm_keys[spec.start]]
