@@ -115,3 +115,21 @@ def test_seeds_spread_over_runs_are_collected(cache, tmp_path):
     assert main([*args, "--seeds", "2"]) == 0
     assert (out / "runs" / "IDM-seed1.json").stat().st_mtime_ns == seed1  # reused
     assert list(pd.read_csv(out / "runs.csv").seed) == [0, 1]
+
+
+def test_new_protocol_settings_rescore_the_trained_population_actor(cache, tmp_path):
+    from dataclasses import replace
+
+    from atd3_sumo.evaluation.benchmark import BenchmarkConfig, run_benchmark
+
+    splits = [EpisodeSet.load(cache / f"{s}.npz") for s in ("train", "validation", "test")]
+    config = BenchmarkConfig.quick(methods=("IDM-CMA", "ATD3-pop"))
+    out = tmp_path / "bench"
+    run_benchmark(config, *splits, out, progress=False, cache_dir=cache)
+    model = out / "models" / "ATD3-pop-seed0.pt"
+    trained = model.stat().st_mtime_ns
+    more = replace(config, protocols=replace(config.protocols, population_samples=3))
+    run_benchmark(more, *splits, out, progress=False, cache_dir=cache)
+    assert model.stat().st_mtime_ns == trained  # scored again, not trained again
+    drawn = json.loads((out / "drivers.json").read_text())[2]
+    assert drawn["model"] == "ATD3-pop, z drawn from the population" and drawn["runs"] == 3

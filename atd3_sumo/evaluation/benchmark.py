@@ -251,9 +251,21 @@ def _idm_driver(method: str, record: dict, test: EpisodeSet) -> IDMDriver:
     return IDMDriver(IDMParams(**record["params"]))
 
 
+def _without_protocols(cfg_json: dict) -> dict:
+    return {k: v for k, v in cfg_json.items() if k != "protocols"}
+
+
+def _protocols(driver, seed, config, splits, windows, out: Path, progress) -> list[dict]:
+    """ATD3-pop's three protocols, beside IDM-CMA of the same seed."""
+    idm = _run_one("IDM-CMA", seed, config, splits, windows, out, progress)[1].params
+    return [r.to_json() for protocol in PROTOCOLS
+            for r in run_protocol(protocol, driver, splits[2], idm, config.protocols)]
+
+
 def _run_one(method, seed, config, splits, windows, out: Path, progress):
     """Train and score one (method, seed), or reuse what an earlier identical run left
-    (same configuration, data and code version). Returns (row, driver, driver sums)."""
+    (same configuration, data and code version; a trained ATD3-pop whose protocol settings
+    changed is scored again, not trained again). Returns (row, driver, driver sums)."""
     train, validation, test = splits
     method_cfg = method_config(config, method, seed)
     cfg_json = {"method": _config_json(method_cfg), "code_version": __version__}
@@ -265,20 +277,23 @@ def _run_one(method, seed, config, splits, windows, out: Path, progress):
     model_path = out / "models" / f"{method}-seed{seed}.pt"
     if run_path.is_file():
         old = json.loads(run_path.read_text())
-        if old["config"] == cfg_json and old["data_digest"] == data_digest:
+        if (_without_protocols(old["config"]) == _without_protocols(cfg_json)
+                and old["data_digest"] == data_digest):
             driver = (_idm_driver(method, old["record"], test) if method in IDM_METHODS
                       else load_policy(model_path))
+            if old["config"] != cfg_json:
+                old["record"]["protocols"] = _protocols(driver, seed, config, splits, windows,
+                                                        out, progress)
+                old["config"] = cfg_json
+                _write_atomic(run_path, json.dumps(old, indent=1, default=float))
             return old["row"], driver, old["driver_sums"]
     start_from = None
     if method == "ATD3":  # TD3 starts from this seed's Attn-CL actor
         start_from = _run_one("Attn-CL", seed, config, splits, windows, out, progress)[1]
     driver, train_time_s, record = train_method(method, method_cfg, splits, windows,
                                                 start_from, progress)
-    if method == "ATD3-pop":  # beside IDM-CMA of the same seed
-        idm = _run_one("IDM-CMA", seed, config, splits, windows, out, progress)[1].params
-        record["protocols"] = [r.to_json() for protocol in PROTOCOLS
-                               for r in run_protocol(protocol, driver, test, idm,
-                                                     config.protocols)]
+    if method == "ATD3-pop":
+        record["protocols"] = _protocols(driver, seed, config, splits, windows, out, progress)
     if method not in IDM_METHODS:
         driver.save(model_path)
     result = rollout(driver, test)

@@ -47,7 +47,13 @@ class ProtocolConfig:
     population_samples: int = 10
     """population: draws of a training driver per episode, for the spread over drivers."""
     fit: DriverFitConfig = field(default_factory=DriverFitConfig)
-    """The gradient fit of z (personal and oracle)."""
+    """personal: the gradient fit of z (its prior chosen on the validation drivers)."""
+    oracle_fit: DriverFitConfig = field(default_factory=lambda: DriverFitConfig(
+        iterations=60, prior_weight=1e-4))
+    """oracle: the gradient fit of z, near the training prior's weight and with more steps,
+    since it measures how much of a driver the population can express, not what a few
+    seconds tell (with the personal fit's prior 0.03 it reached 0.83× / 0.75× IDM-CMA
+    against 0.72× / 0.68× like this, seed 0)."""
     idm_cma: CMAConfig = field(default_factory=lambda: CMAConfig(population=10, iterations=30))
     """CMA-ES of IDM personal (per episode) and IDM-oracle (per driver)."""
     seed: int = 0
@@ -183,7 +189,7 @@ def oracle_protocol(policy: Policy, test: EpisodeSet, config: ProtocolConfig = P
                     name: str = "ATD3-pop") -> list[RowScore]:
     """z and IDM fitted per test driver on the scored episodes themselves."""
     T = warmup_steps(policy.history_steps)
-    z = fit_driver_vectors(policy, test, test.driver_id, config.fit)
+    z = fit_driver_vectors(policy, test, test.driver_id, config.oracle_fit)
     per_driver = {d: calibrate_cma(test.subset(test.driver_id == d), config.idm_cma, T).params
                   for d in np.unique(test.driver_id)}
     idm_rows = IDMDriver(IDMParams(*np.stack([per_driver[d].as_array()
