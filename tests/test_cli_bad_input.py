@@ -28,11 +28,14 @@ CASES = [
     # policy files
     ("policy_unknown_architecture", "evaluate {tmp}/arch_unknown.pt",
      "incompatible policy contents (unknown architecture 'transformer'"),
+    ("policy_driver_vectors_of_another_length", "evaluate {tmp}/drivers_short.pt",
+     "driver vectors of length 3 do not fit an actor that reads 8"),
     ("policy_weights_of_another_architecture", "run ring --policy {tmp}/arch_mlp.pt --out {tmp}/o",
      "the weights do not fit a 'mlp' actor of hidden size 64 (the file's architecture and "
      "weights disagree)"),
     ("policy_weights_of_another_size", "attention {tmp}/hidden32.pt --out {tmp}/o",
-     "the weights do not fit a 'attention' actor of hidden size 32: size mismatch for"),
+     "the weights do not fit a 'attention-driver' actor of hidden size 32: size mismatch "
+     "for"),
     ("policy_format_version", "evaluate {tmp}/version99.pt",
      "has policy format version 99; this atd3-sumo"),
     ("policy_not_a_torch_pickle", "zones highway --policy {tmp}/text.pt --out {tmp}/o",
@@ -111,7 +114,12 @@ def _inputs(tmp: Path, policy_path: Path) -> None:
                              ("arch_mlp", "architecture", "mlp"), ("hidden32", "hidden_size", 32)):
         broken = copy.deepcopy(payload)
         broken["spec"][key] = value
+        if value == "mlp":  # an MLP reads no driver vector: only its weights are wrong
+            broken["spec"]["driver_dim"], broken["drivers"] = 0, None
         torch.save(broken, tmp / f"{name}.pt")
+    short = copy.deepcopy(payload)
+    short["drivers"]["z"] = [row[:3] for row in short["drivers"]["z"]]
+    torch.save(short, tmp / "drivers_short.pt")
     torch.save({**payload, "format_version": 99}, tmp / "version99.pt")
     torch.save([1, 2, 3], tmp / "list.pt")
     (tmp / "text.pt").write_text("hello, not a pickle\n")

@@ -52,8 +52,8 @@ class ProtocolConfig:
         iterations=60, prior_weight=1e-4))
     """oracle: the gradient fit of z, near the training prior's weight and with more steps,
     since it measures how much of a driver the population can express, not what a few
-    seconds tell (with the personal fit's prior 0.03 it reached 0.83× / 0.75× IDM-CMA
-    against 0.72× / 0.68× like this, seed 0)."""
+    seconds tell (with the personal fit's prior 0.03 and 30 steps it reached 0.83× / 0.75×
+    IDM-CMA on I-80 / US-101, against 0.73× / 0.66× like this; 3 seeds)."""
     idm_cma: CMAConfig = field(default_factory=lambda: CMAConfig(population=10, iterations=30))
     """CMA-ES of IDM personal (per episode) and IDM-oracle (per driver)."""
     seed: int = 0

@@ -69,6 +69,8 @@ def model_card(policy: Policy, metrics: dict) -> str:
     name = TRAINER_NAMES.get(trainer, trainer)
     if md.get("started_from"):
         name += f", started from the {TRAINER_NAMES.get(md['started_from'], md['started_from'])}"
+    if policy.drivers is not None:
+        name += ", driver-conditioned (a population of drivers)"
     stages = md.get("stages") or [{"trainer": trainer, "wall_s": md.get("train_wall_s")}]
     if "best_update" in md:
         kept = f"update {md['best_update']} of {md.get('updates_done', '?')}"
