@@ -55,6 +55,7 @@ from atd3_sumo.evaluation.driver_protocols import (
     ProtocolConfig,
     RowScore,
     format_protocol_table,
+    protocol_markdown,
     protocol_table,
     run_protocol,
 )
@@ -329,26 +330,6 @@ def protocol_rows(config: BenchmarkConfig, out: Path) -> list[RowScore]:
             key = (r.protocol, r.model)
             joined[key] = joined[key].join(r) if key in joined else r
     return list(joined.values())
-
-
-def protocol_markdown(table: list[dict], header: str) -> str:
-    """The protocols' table (:func:`~atd3_sumo.evaluation.driver_protocols.protocol_table`)
-    as Markdown: per site RMSPE % (± the spread over runs) [95 % CI over drivers] and the
-    ratio to IDM-CMA on the same steps."""
-    sites = [s for s in table[0]["sites"] if s != "all"]
-    lines = [header, "", "| protocol | model | " + " | ".join(
-        f"{s} RMSPE % | ×IDM-CMA" for s in sites) + " | collisions |",
-        "|---|---|" + "---|---|" * len(sites) + "---|"]
-    for e in table:
-        cells = []
-        for s in sites:
-            c = e["sites"][s]
-            spread = f" ± {c['rmspe_pct_sd_runs']:.2f}" if e["runs"] > 1 else ""
-            cells.append(f"{c['rmspe_pct']:.2f}{spread} [{c['ci95_pct'][0]:.2f}, "
-                         f"{c['ci95_pct'][1]:.2f}] | {_fmt(c['x_idm_cma'])}")
-        lines.append(f"| {e['protocol']} | {e['model']} | " + " | ".join(cells)
-                     + f" | {e['collisions']} |")
-    return "\n".join(lines) + "\n"
 
 
 def rmspe_intervals(sums: list[dict]) -> dict[str, tuple[float, float]]:

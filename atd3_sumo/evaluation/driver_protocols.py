@@ -239,6 +239,14 @@ def protocol_table(rows: list[RowScore]) -> list[dict]:
     return out
 
 
+def _cell(entry: dict, site: str, spread_sep: str) -> tuple[str, str]:
+    """(RMSPE % [± spread over runs] [95 % CI], ratio to IDM-CMA) of one row at one site."""
+    c = entry["sites"][site]
+    spread = f"{spread_sep}{c['rmspe_pct_sd_runs']:.2f}" if entry["runs"] > 1 else ""
+    value = f"{c['rmspe_pct']:.2f}{spread} [{c['ci95_pct'][0]:.2f}, {c['ci95_pct'][1]:.2f}]"
+    return value, "" if c["x_idm_cma"] is None else f"{c['x_idm_cma']:.2f}"
+
+
 def format_protocol_table(table: list[dict], runs_label: str = "runs") -> str:
     """The table as aligned text (the CLI's) with one column pair per site."""
     sites = [s for s in table[0]["sites"] if s != "all"] + ["all"]
@@ -246,15 +254,22 @@ def format_protocol_table(table: list[dict], runs_label: str = "runs") -> str:
         f"{s + ' RMSPE %':>28}{'xIDM-CMA':>9}" for s in sites) + f"{'collisions':>11}"
     lines = [head]
     for e in table:
-        cells = []
-        for s in sites:
-            c = e["sites"][s]
-            spread = f" ±{c['rmspe_pct_sd_runs']:.2f}" if e["runs"] > 1 else ""
-            value = f"{c['rmspe_pct']:.2f}{spread} [{c['ci95_pct'][0]:.2f}, {c['ci95_pct'][1]:.2f}]"
-            ratio = "" if c["x_idm_cma"] is None else f"{c['x_idm_cma']:.2f}"
-            cells.append(f"{value:>28}{ratio:>9}")
-        lines.append(f"{e['protocol']:<11}{e['model']:<38}" + "".join(cells)
-                     + f"{e['collisions']:>11}")
+        cells = "".join(f"{v:>28}{r:>9}" for v, r in (_cell(e, s, " ±") for s in sites))
+        lines.append(f"{e['protocol']:<11}{e['model']:<38}{cells}{e['collisions']:>11}")
     lines.append(f"(± is the spread over {runs_label} where a row has several; intervals "
                  "resample test drivers; xIDM-CMA is against IDM-CMA on the same steps)")
     return "\n".join(lines)
+
+
+def protocol_markdown(table: list[dict], header: str) -> str:
+    """The table as Markdown (the benchmark's ``drivers.md``): per site RMSPE % (± the
+    spread over runs) [95 % CI over drivers] and the ratio to IDM-CMA on the same steps."""
+    sites = [s for s in table[0]["sites"] if s != "all"]
+    lines = [header, "", "| protocol | model | " + " | ".join(
+        f"{s} RMSPE % | ×IDM-CMA" for s in sites) + " | collisions |",
+        "|---|---|" + "---|---|" * len(sites) + "---|"]
+    for e in table:
+        cells = " | ".join(f"{v} | {r or 'n/a'}" for v, r in (_cell(e, s, " ± ")
+                                                            for s in sites))
+        lines.append(f"| {e['protocol']} | {e['model']} | {cells} | {e['collisions']} |")
+    return "\n".join(lines) + "\n"

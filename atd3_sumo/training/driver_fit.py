@@ -6,9 +6,10 @@ the leader is replayed, as in training: RMSPE² of speed plus the gap barrier) p
 penalty ``prior_weight`` · |z|². The data term counts as many times as the group has
 10-s stretches of scored driving, so the prior weighs less the more is observed (a
 maximum a posteriori estimate). The weight was chosen on the validation drivers for the
-personal protocol (10 s observed): 0.03 fitted better than 1e-3 and 1e-2 there, and the
-policy's own training weight (1e-4) fitted worse than z = 0. Groups are independent, so all
-of them are fitted at once in one batched rollout per iteration.
+personal protocol (10 s observed, 90 steps fitted; seed 0's population actor): pooled
+RMSPE 11.76 % with 1e-3, 11.28 % with 1e-2 and 11.20 % with 0.03, against 11.42 % at
+z = 0. Groups are independent, so all of them are fitted at once in one batched rollout per
+iteration.
 """
 
 from __future__ import annotations
@@ -80,8 +81,7 @@ def fit_driver_vectors(policy: Policy, episodes: EpisodeSet, groups: np.ndarray,
                           (episodes.speed_mps, episodes.leader_speed_mps, episodes.gap_m))
     v_obs = speed[:, T:]
     obs_sq = torch.zeros(len(labels)).index_add_(0, owner_t, (v_obs**2).sum(1))
-    steps = torch.zeros(len(labels)).index_add_(0, owner_t, torch.full((len(owner),),
-                                                                        float(v_obs.shape[1])))
+    steps = torch.bincount(owner_t, minlength=len(labels)).to(v_obs.dtype) * v_obs.shape[1]
     stretches = steps / config.stretch_steps
     z = torch.zeros(len(labels), policy.driver_dim, requires_grad=True)
     optimiser = torch.optim.Adam([z], lr=config.learning_rate)
