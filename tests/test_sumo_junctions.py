@@ -85,10 +85,17 @@ def _build(folder: Path, name: str, nodes: str, edges: str) -> Path:
     return folder / f"{name}.net.xml"
 
 
+CONTACT_ONLY = ('<collision.mingap-factor value="0"/><collision.check-junctions value="true"/>'
+                '<time-to-teleport value="-1"/>')
+"""Collision settings of most tests here: physical contact, junctions checked, no jam
+teleports."""
+
+
 def _config(folder: Path, name: str, routes: str, net: str | None = None, end_s: float = 300,
             ballistic: bool = True, additional: str = "", cfg_name: str | None = None,
-            route_file: str | None = None) -> Path:
-    """A configuration of network ``net`` (default ``name``) with the routes given."""
+            route_file: str | None = None, collision: str = CONTACT_ONLY) -> Path:
+    """A configuration of network ``net`` (default ``name``) with the routes given;
+    ``collision``: its collision options ('' : SUMO's defaults)."""
     route_file = route_file or f"{name}.rou.xml"
     if route_file.endswith(".gz"):
         with gzip.open(folder / route_file, "wt") as f:
@@ -102,8 +109,7 @@ def _config(folder: Path, name: str, routes: str, net: str | None = None, end_s:
     <input><net-file value="{net or name}.net.xml"/><route-files value="{route_file}"/>{add}
     </input>
     <time><begin value="0"/><end value="{end_s}"/><step-length value="0.1"/></time>
-    <processing>{step}<collision.mingap-factor value="0"/>
-        <collision.check-junctions value="true"/><time-to-teleport value="-1"/></processing>
+    <processing>{step}{collision}</processing>
 </configuration>""")
     return cfg
 
@@ -222,6 +228,40 @@ def test_cycling_signal_every_learned_driver_stops_for_red(nets, tmp_path):
     learned = trace[trace["control"] == "learned"]
     assert learned["speed_mps"].max() <= 0.9 * 13.9 + 1e-6
     assert summary["interventions_vehicle_steps"]["speed_limit"] > 0
+
+
+COLLISION_CASES = {
+    # SUMO's defaults: Krauss' factor 1, a gap below minGap (2.5 m) is a collision
+    "sumo_defaults": ("", "", 2.5),
+    # the vType's own collisionMinGapFactor
+    "vtype_factor": ("", ' collisionMinGapFactor="0.8"', 2.0),
+    # the configuration's option, over every vType's own
+    "option_factor": ('<collision.mingap-factor value="0.9"/>',
+                      ' collisionMinGapFactor="0.2"', 2.25),
+}
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("case", sorted(COLLISION_CASES))
+def test_learned_drivers_keep_sumos_collision_rule_at_a_queue_tail(nets, tmp_path, case):
+    """Every vehicle learned, queueing at a cycling signal, under the configuration's own
+    collision rule: no collision, no teleport; every gap behind a vehicle at least the rule's
+    (minGap times its factor), and the floor named where it acted."""
+    option, attribute, gap_m = COLLISION_CASES[case]
+    learned = CAR.replace('id="car"', f'id="learned" speedFactor="0.9"{attribute}')
+    cfg = _config(nets, "signal", _learned_routes(_flow("f", "learned", "a_t t_b", 1400, 300),
+                                                  learned),
+                  additional="signal.add.xml", collision=option,
+                  cfg_name=f"signal_{case}.sumocfg", route_file=f"signal_{case}.rou.xml")
+    summary, trace = _run(cfg, tmp_path / case)
+    assert summary["collisions"] == 0 and summary["faults"]["teleports"] == 0
+    assert summary["collision_definition"]["vtype_factors"]["learned"] == \
+        pytest.approx(gap_m / 2.5)
+    behind_cars = trace[(trace["leader"] != "") & ~trace["leader"].str.startswith(
+        STOP_LINE_PREFIX) & (trace["control"] == "learned")]
+    assert len(behind_cars) > 1000 and behind_cars["gap_m"].min() >= gap_m
+    assert summary["interventions_vehicle_steps"]["collision_gap"] > 0
+    assert summary["signals"]["red_entries"] == 0 and _control_share(summary) >= 0.5
 
 
 @pytest.mark.sumo

@@ -12,7 +12,12 @@ import numpy as np
 import pytest
 
 from atd3_sumo.sumo.distraction import GlanceProcess
-from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes, safe_speed_mps
+from atd3_sumo.sumo.failsafe import (
+    FailSafeConfig,
+    apply_failsafes,
+    safe_speed_mps,
+    stopping_distance_m,
+)
 from atd3_sumo.sumo.geometry import Corridor
 from atd3_sumo.sumo.scenario import (
     NETWORKS_DIR,
@@ -145,16 +150,74 @@ def test_failsafes_name_their_reason():
 
 def test_a_weaker_vehicle_brakes_within_its_own_emergency_decel():
     cfg = FailSafeConfig(emergency_decel_mps2=7.5, safe_gap_m=0.5)
-    # by hand: v·dt + v²/(2·5) = (20.5 - 0.5) + 10²/(2·7.5) -> v² + v - 266.67 = 0
-    v = (-1 + math.sqrt(1 + 4 * 266.0 + 4 * 2 / 3)) / 2
-    assert safe_speed_mps(20.5, 10.0, 0.1, cfg, 5.0) == pytest.approx(v)  # 15.838 m/s
-    # the same decel as the leader: the one-rate formula
-    assert safe_speed_mps(20.5, 10.0, 0.1, cfg, 9.0) == safe_speed_mps(20.5, 10.0, 0.1, cfg)
+    # by hand, Euler: the leader at 10 m/s braking at 7.5 covers 0.1·(13·10 - 0.75·91) =
+    # 6.175 m; v'²/(2·5) + v'·0.05 + 5·0.01/8 = (20.5 - 0.5) + 6.175
+    v = (-0.5 + math.sqrt(0.25 + 40 * (26.175 - 0.00625))) / 2
+    assert safe_speed_mps(20.5, 16.0, 10.0, 0.1, 7.5, 5.0, 0.5) == pytest.approx(v)  # 15.93
+    # ballistic: the leader covers 10²/15 m, the step (16 + v')/2·0.1
+    v = (-0.5 + math.sqrt(0.25 + 40 * (20 + 100 / 15 - 0.8))) / 2
+    assert safe_speed_mps(20.5, 16.0, 10.0, 0.1, 7.5, 5.0, 0.5, ballistic=True) == \
+        pytest.approx(v)
     applied, reason = apply_failsafes([0.0, 0.0], [20.0, 20.0], [1.0, 1.0], [0.0, 0.0],
                                       [30.0, 30.0], [np.inf, np.inf], 0.1, cfg,
                                       emergency_decel_mps2=[5.0, 9.0])
     assert list(reason) == ["safe_speed", "safe_speed"]
     assert list(applied) == [-5.0, -7.5]
+
+
+def test_stopping_distances_by_hand():
+    # Euler: 0.1·(1.0 + 0.25) for v = 1, b = 2.5 (speeds 0.75, 0.5, 0.25, 0)
+    assert stopping_distance_m(1.0, 2.5, 0.1, ballistic=False) == pytest.approx(0.15)
+    assert stopping_distance_m(1.0, 2.5, 0.1, ballistic=True) == pytest.approx(0.2)
+    assert stopping_distance_m(0.0, 7.5, 0.1, ballistic=False) == 0.0
+
+
+@pytest.mark.parametrize("ballistic", [False, True])
+def test_the_collision_gap_holds_whatever_the_leader_does(ballistic):
+    """A follower that always asks for full throttle, bounded by the fail-safes, never closes
+    below SUMO's collision gap (2.5 m), whether the leader cruises, accelerates, slows, or
+    brakes at the fail-safe's 7.5 m/s² after 0-3 s: every start from which that is possible
+    (speeds 0-30 m/s, gaps 2.5-80 m), each step integrated by SUMO's update in force."""
+    cfg, dt, b, floor = FailSafeConfig(), 0.1, 7.5, 2.5
+    grid = np.array(np.meshgrid(np.linspace(0, 30, 11), np.linspace(0, 30, 11),
+                                [2.5, 2.6, 3.0, 5.0, 10.0, 20.0, 80.0], [0, 1, 5, 30],
+                                [0.0, 1.5, -2.0, 3.0])).reshape(5, -1)
+    v, vl, gap, brake_at, lead_accel = grid
+    possible = v <= safe_speed_mps(gap, v, vl, dt, b, b, floor + cfg.collision_margin_m,
+                                   ballistic)
+    v, vl, gap, brake_at, lead_accel = (a[possible] for a in grid)
+    n, inf = len(v), np.full(len(v), np.inf)
+    worst = np.inf
+    for k in range(300):
+        a, _ = apply_failsafes(np.full(n, 3.0), v, gap, vl, inf, inf, dt, cfg,
+                               collision_gap_m=np.full(n, floor), ballistic=ballistic)
+        v2 = v + a * dt
+        al = np.where(k >= brake_at, -b, lead_accel)
+        vl2 = np.maximum(vl + al * dt, 0.0)
+        if ballistic:  # a leader stopping within the step covers v²/(2b)
+            lead = np.where(vl + al * dt < 0, vl * vl / (2 * b), (vl + vl2) / 2 * dt)
+            gap = gap + lead - (v + v2) / 2 * dt
+        else:
+            gap = gap + (vl2 - v2) * dt
+        v, vl = v2, vl2
+        worst = min(worst, float(gap.min()))
+    assert n > 1000 and worst >= floor
+
+
+def test_the_collision_gap_is_its_own_intervention():
+    """A follower creeping at 0.5 m/s 2.55 m behind a standing car: the plain safe speed
+    (0.5 m) lets it speed up, SUMO's collision gap (minGap 2.5 m) does not: that change is
+    'collision_gap'."""
+    cfg = FailSafeConfig()
+    args = ([1.0, 1.0], [0.5, 0.5], [2.55, 2.55], [0.0, 0.0], [30.0, 30.0], [np.inf, np.inf],
+            0.1, cfg)
+    applied, reason = apply_failsafes(*args, collision_gap_m=[0.0, 2.5])
+    assert list(reason) == ["", "collision_gap"]
+    assert applied[0] == 1.0 and applied[1] < 0
+    # closer than the plain safe speed allows too: named safe_speed, as before
+    applied, reason = apply_failsafes([0.5], [3.0], [0.6], [0.0], [30.0], [np.inf], 0.1, cfg,
+                                      collision_gap_m=[2.5])
+    assert list(reason) == ["safe_speed"]
 
 
 def test_glances_match_the_literature_defaults():

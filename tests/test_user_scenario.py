@@ -131,9 +131,10 @@ def test_sumocfg_run_drives_exactly_the_selected_vehicles_and_obeys_the_vss(ramp
     weave = trace[(trace["edge"] == "b_c") & (trace["position_m"] > 30.0)]
     assert len(weave) > 100 and weave["speed_mps"].max() <= VSS_SPEED_MPS + 1e-6
     assert summary["collisions_involving_learned"] == 0
-    assert summary["collision_definition"] == {"action": "teleport", "mingap_factor": 0.0,
-                                               "check_junctions": True,
-                                               "time_to_teleport_s": -1.0}
+    assert summary["collision_definition"] | {"vtype_factors": None} == {
+        "action": "teleport", "mingap_factor": 0.0, "check_junctions": True,
+        "time_to_teleport_s": -1.0, "rule": "physical contact (collision.mingap-factor 0)",
+        "vtype_factors": None}
     # the configuration's own output still works, written where it says
     assert (ramps.parent / "tripinfo.xml").is_file()
     assert "tripinfo-output" in summary["outputs_left_to_the_configuration"]
@@ -227,11 +228,13 @@ def test_bad_user_scenarios_get_clear_errors(ramps, tmp_path, capsys):
 @pytest.mark.sumo
 def test_collision_settings_are_honoured_and_stated(ramps, tmp_path):
     cfg = _config(ramps.parent, contact_only=False)  # SUMO's default: gaps under minGap count
-    with pytest.warns(UserWarning, match="tight gaps may count as collisions"):
-        assert main(["run", str(cfg), "--learned-vtype", "car", "--duration", "20", "--out",
-                     str(tmp_path / "m"), "--no-progress"]) == 0
+    assert main(["run", str(cfg), "--learned-vtype", "car", "--duration", "20", "--out",
+                 str(tmp_path / "m"), "--no-progress"]) == 0
     summary = json.loads((tmp_path / "m" / "summary.json").read_text())
-    assert summary["collision_definition"]["mingap_factor"] == -1.0
+    definition = summary["collision_definition"]
+    assert definition["mingap_factor"] == -1.0 and "collisionMinGapFactor" in definition["rule"]
+    # car and truck name IDM (0.5), bus no model (Krauss, 1)
+    assert definition["vtype_factors"] == {"bus": 1.0, "car": 0.5, "truck": 0.5}
 
 
 @pytest.mark.sumo

@@ -19,8 +19,10 @@ on arrays over the learned vehicles in ascending id order:
    policy's training envelope (:class:`atd3_sumo.envelope.TrainingEnvelope`); the ready
    ones (inside, or all under ``envelope='allow'``) are decided by ONE ``Policy.act`` call;
    the fail-safes (:mod:`atd3_sumo.sumo.failsafe`) bound the result, with the vehicle's
-   own vType parameters (accel, emergencyDecel, maxSpeed; minGap enters the gap, decel the
-   yellow rule and the count of hard braking);
+   own vType parameters (accel, emergencyDecel, maxSpeed; minGap enters the gap and, times
+   the factor of SUMO's collision rule in force (:mod:`atd3_sumo.sumo.collision_rule`), the
+   gap the driver never closes below; decel the yellow rule and the count of hard braking)
+   and SUMO's position update (Euler or ballistic);
 3. **command**: the applied acceleration is sent with ``setAcceleration(id, a, dt)`` under
    speed mode 32 (every SUMO check off, right of way inside junctions disregarded too),
    which SUMO applies exactly: v(t+dt) = v + a·dt; a driver that is not ready is handed to
@@ -77,6 +79,7 @@ import numpy as np
 from atd3_sumo.models.actors import attention_entropy
 from atd3_sumo.observation import N_FEATURES, make_observation
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.sumo.collision_rule import CollisionRule
 from atd3_sumo.sumo.distraction import GlanceProcess
 from atd3_sumo.sumo.failsafe import FailSafeConfig, apply_failsafes
 from atd3_sumo.sumo.geometry import Corridor
@@ -135,7 +138,10 @@ class LearnedDriverController:
 
     def __init__(self, policy: Policy, scenario: Scenario, corridor: Corridor,
                  caps: ZoneSpeedCaps, seed: int, dt_s: float = 0.1,
-                 config: ControllerConfig | None = None, sumo=None):
+                 config: ControllerConfig | None = None, sumo=None,
+                 collision_rule: CollisionRule | None = None, ballistic: bool = False):
+        """``collision_rule``: SUMO's rule in force (None: SUMO's defaults for every vType:
+        its minGap is the collision gap); ``ballistic``: SUMO's position update."""
         if abs(policy.dt_s - dt_s) > 1e-9:
             raise ValueError(f"the policy was trained at {policy.dt_s} s steps, the "
                              f"simulation steps {dt_s} s")
@@ -147,6 +153,8 @@ class LearnedDriverController:
         self.corridor = corridor
         self.caps = caps
         self.config = config or ControllerConfig()
+        self.collision_rule = collision_rule or CollisionRule()
+        self.ballistic = bool(ballistic)
         self.dt_s = float(dt_s)
         self.T = policy.history_steps
         self.glances = GlanceProcess(scenario.ad_segments, dt_s, seed)
@@ -189,6 +197,7 @@ class LearnedDriverController:
             "window": np.zeros((capacity, self.T, N_FEATURES), np.float32),
             "filled": np.zeros(capacity, np.int64),
             "min_gap_m": np.zeros(capacity),
+            "collision_gap_m": np.zeros(capacity),
             "decel_mps2": np.zeros(capacity),
             "emergency_decel_mps2": np.zeros(capacity),
             "accel_mps2": np.zeros(capacity),
@@ -229,6 +238,8 @@ class LearnedDriverController:
         self.window[s] = 0.0
         self.filled[s] = 0
         self.min_gap_m[s] = v.getMinGap(vehicle)
+        self.collision_gap_m[s] = self.min_gap_m[s] * self.collision_rule.factor(
+            v.getTypeID(vehicle))[0]
         self.decel_mps2[s] = v.getDecel(vehicle)
         self.emergency_decel_mps2[s] = v.getEmergencyDecel(vehicle)
         self.accel_mps2[s] = v.getAccel(vehicle)
@@ -282,13 +293,18 @@ class LearnedDriverController:
         self.window[s, -len(obs):] = obs
         self.filled[s] = len(obs)
 
-    def sync(self, arrived, learned_departed, colliding=(), driver_z=None) -> None:
+    def sync(self, arrived, learned_departed, colliding=(), driver_z=None,
+             teleported=()) -> None:
         """Forget the vehicles that left in the last step (SUMO's arrived list: normal
         arrivals wherever the route ends, and vehicles SUMO removed) and register the
         learned ones that departed in it, with their driver vectors from ``driver_z``
         (vehicle -> z; absent: z = 0); a tracked vehicle among ``colliding`` (SUMO's
-        colliding vehicles of the step) that left was removed after its collision."""
+        colliding vehicles of the step) that left was removed after its collision; one
+        that SUMO began to teleport (``teleported``: past a junction, after a collision or
+        a jam) did not drive past the stop line it was approaching."""
         colliding = set(colliding)
+        for vid in teleported:
+            self.signals.forget(vid)
         for vid in arrived:
             if vid in self._slot and vid in colliding:
                 self.faults["removed_vehicles"] += 1
@@ -604,13 +620,18 @@ class LearnedDriverController:
             reason[k[~valid]] = "invalid_action"
             k, accel = k[valid], out.accel_mps2[valid]
             slots = obs["slots"][k]
+            # SUMO's collision gap is kept to vehicles; a stop line is reached as SUMO's
+            # drivers reach it
+            collision_gap = np.where([x.startswith(STOP_LINE_PREFIX) for x in
+                                      obs["leader"][k]], 0.0, self.collision_gap_m[slots])
             a, why = apply_failsafes(accel, obs["speed_mps"][k], obs["gap_m"][k],
                                      obs["leader_speed_mps"][k],
                                      np.minimum(obs["lane_limit_mps"][k],
                                                 self.max_speed_mps[slots]),
                                      obs["zone_limit_mps"][k], self._interval_s,
                                      self.config.failsafe,
-                                     self.emergency_decel_mps2[slots], self.accel_mps2[slots])
+                                     self.emergency_decel_mps2[slots], self.accel_mps2[slots],
+                                     collision_gap, self.ballistic)
             commanded[k], applied[k], reason[k] = accel, a, why
             if out.attention is not None:
                 beta[k] = out.attention[valid]

@@ -12,10 +12,16 @@ unchanged unless the vehicle cannot do it or one of the upper bounds below is ti
   vehicle whose speed mode lets the controller's acceleration through exactly);
 - ``zone_limit``: keep v(t+dt) <= the deceleration-zone limit (its braking envelope
   upstream, its speed inside);
-- ``safe_speed``: keep v(t+dt) <= the speed from which the follower can still stop behind
-  its leader if the leader brakes at ``emergency_decel_mps2`` (Gipps' safe speed with a
-  reaction time of one step); the follower brakes at that rate too, or at its own vType's
-  emergencyDecel if that is weaker.
+- ``safe_speed``: keep v(t+dt) <= the speed from which the follower can still stop
+  ``safe_gap_m`` behind its leader if the leader brakes at ``emergency_decel_mps2`` (Gipps'
+  safe speed with a reaction time of one step, the stopping distances those of SUMO's
+  position update in force: Euler or ballistic); the follower brakes at that rate too, or
+  at its own vType's emergencyDecel if that is weaker;
+- ``collision_gap``: the same safe speed, stopping at SUMO's collision gap instead (its
+  vType's minGap times the factor SUMO applies, :mod:`atd3_sumo.sumo.collision_rule`, plus
+  ``collision_margin_m``) where that is larger: a rule SUMO imposes, not what the policy
+  learned (it sees bumper-to-bumper gaps, as in NGSIM, where people stand closer than a
+  typical minGap). A command is attributed here when only this floor changes it.
 
 Limits are not emergencies, so a limit bound never asks for more than ``limit_decel_mps2``
 of braking; the safe speed may ask for up to ``emergency_decel_mps2``. A stopped car does not
@@ -28,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-REASONS = ("zone_limit", "speed_limit", "safe_speed")
+REASONS = ("zone_limit", "speed_limit", "safe_speed", "collision_gap")
 """Intervention reasons of the upper bounds, in the order in which a tie is attributed (a
 zone cap that SUMO applied to the vehicle shows in its allowed speed too)."""
 VEHICLE_LIMIT = "vehicle_limit"
@@ -44,35 +50,54 @@ class FailSafeConfig:
     fail-safe applies, m/s² (positive)."""
     safe_gap_m: float = 0.5
     """Gap the safe speed keeps when both cars have stopped, m."""
+    collision_margin_m: float = 0.02
+    """Kept above SUMO's collision gap, m: floating point, and the ballistic update's stop
+    within a step (at most 1 cm in the test of every start)."""
     limit_decel_mps2: float = 3.0
     """Strongest braking used to get back under a speed limit, m/s² (positive)."""
     obey_speed_limit: bool = True
     """Whether learned drivers keep to the lane's legal speed limit."""
 
 
-def safe_speed_mps(gap_m, leader_speed_mps, dt_s: float, cfg: FailSafeConfig,
-                   follower_decel_mps2=None) -> np.ndarray:
-    """Highest speed v from which the follower, braking at b_f after one step, stops
-    ``safe_gap_m`` behind a leader braking at b_l = ``emergency_decel_mps2``:
-    v·dt + v²/(2 b_f) = room + v_l²/(2 b_l). b_f = b_l unless ``follower_decel_mps2`` (per
-    follower, m/s²) is weaker."""
-    b_l = cfg.emergency_decel_mps2
-    b_f = b_l if follower_decel_mps2 is None else np.minimum(follower_decel_mps2, b_l)
-    room = np.maximum(np.asarray(gap_m) - cfg.safe_gap_m, 0.0)
-    # (b_f / b_l) is exactly 1 when both brake alike: the same floats as b_f = b_l
-    leader_term = (b_f / b_l) * np.asarray(leader_speed_mps) ** 2
-    return -b_f * dt_s + np.sqrt((b_f * dt_s) ** 2 + leader_term + 2 * b_f * room)
+def stopping_distance_m(speed_mps, decel_mps2, dt_s: float, ballistic: bool) -> np.ndarray:
+    """Distance a vehicle covers braking at ``decel_mps2`` from ``speed_mps`` from the next
+    step on, m: v²/(2b) under the ballistic update; under Euler's (x += v(t+dt)·dt) the
+    exact sum dt·Σ_k max(v - k·b·dt, 0), which is shorter."""
+    v, b = np.asarray(speed_mps, dtype=np.float64), np.asarray(decel_mps2, dtype=np.float64)
+    if ballistic:
+        return v * v / (2 * b)
+    n = np.floor(v / (b * dt_s) + 1e-12)
+    return dt_s * (n * v - b * dt_s * n * (n + 1) / 2)
+
+
+def safe_speed_mps(gap_m, speed_mps, leader_speed_mps, dt_s: float, leader_decel_mps2,
+                   follower_decel_mps2, stop_gap_m, ballistic: bool = False) -> np.ndarray:
+    """Highest speed v' for the next step from which the follower, braking at b_f after
+    it, stops ``stop_gap_m`` behind a leader that brakes at b_l from now on (all per
+    follower, m, m/s, m/s²): step(v') + D_f(v') = gap - stop_gap + D_l, with D_l the
+    leader's :func:`stopping_distance_m`, the step v'·dt (Euler) or (v + v')/2·dt
+    (ballistic), and D_f = v'²/(2 b_f) - v'·dt/2 + b_f·dt²/8 (Euler: a bound of the exact
+    sum from above) or v'²/(2 b_f) (ballistic)."""
+    b = np.asarray(follower_decel_mps2, dtype=np.float64)
+    room = np.maximum(np.asarray(gap_m) - stop_gap_m, 0.0) + stopping_distance_m(
+        leader_speed_mps, leader_decel_mps2, dt_s, ballistic)
+    # v'²/(2b) + v'·dt/2 + (own - room) = 0, own: what does not depend on v'
+    own = np.asarray(speed_mps) * dt_s / 2 if ballistic else b * dt_s ** 2 / 8
+    return -b * dt_s / 2 + np.sqrt(np.maximum((b * dt_s) ** 2 / 4 + 2 * b * (room - own), 0.0))
 
 
 def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_mps,
                     zone_limit_mps, dt_s: float, cfg: FailSafeConfig,
-                    emergency_decel_mps2=None, max_accel_mps2=None):
+                    emergency_decel_mps2=None, max_accel_mps2=None, collision_gap_m=None,
+                    ballistic: bool = False):
     """Bound commanded accelerations (B,); returns (applied (B,), reason (B,) str, '' = none).
     ``lane_limit_mps``: the vehicle's allowed speed (the legal limit times its speed factor,
     or its maxSpeed, if lower); ``emergency_decel_mps2``: each vehicle's own strongest
     braking (its vType's emergencyDecel), which bounds the command and caps the
     fail-safe's; None = ``cfg.emergency_decel_mps2``; ``max_accel_mps2``: each vehicle's
-    vType accel (None: unbounded)."""
+    vType accel (None: unbounded); ``collision_gap_m``: each vehicle's gap below which SUMO
+    counts a collision (None: physical contact only); ``ballistic``: SUMO's position update
+    (else Euler's)."""
     b = cfg.emergency_decel_mps2 if emergency_decel_mps2 is None else \
         np.minimum(emergency_decel_mps2, cfg.emergency_decel_mps2)
     cmd = np.asarray(accel_mps2, dtype=np.float64)
@@ -84,19 +109,28 @@ def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_m
     lane = np.asarray(lane_limit_mps, dtype=np.float64)
     if not cfg.obey_speed_limit:
         lane = np.full_like(v, np.inf)
+    floor = cfg.safe_gap_m if collision_gap_m is None else np.maximum(
+        cfg.safe_gap_m, np.asarray(collision_gap_m, dtype=np.float64) + cfg.collision_margin_m)
+
+    def stopping_at(stop_gap_m):
+        safe = safe_speed_mps(gap_m, v, leader_speed_mps, dt_s, cfg.emergency_decel_mps2, b,
+                              stop_gap_m, ballistic)
+        return np.maximum((safe - v) / dt_s, -b)
+
     bound_of = {
         "zone_limit": np.maximum((np.asarray(zone_limit_mps, dtype=np.float64) - v) / dt_s,
                                  -cfg.limit_decel_mps2),
         "speed_limit": np.maximum((lane - v) / dt_s, -cfg.limit_decel_mps2),
-        "safe_speed": np.maximum((safe_speed_mps(gap_m, leader_speed_mps, dt_s, cfg, b) - v)
-                                 / dt_s, -b),
+        "safe_speed": stopping_at(cfg.safe_gap_m),
+        "collision_gap": stopping_at(floor),
     }
     bounds = np.stack([bound_of[r] for r in REASONS])
-    tightest = bounds.argmin(axis=0)
+    tightest = np.asarray(REASONS)[bounds.argmin(axis=0)]
+    # the collision floor is named only where the plain safe speed would not have acted
+    tightest[(tightest == "collision_gap") & (possible > bound_of["safe_speed"])] = "safe_speed"
     bound = bounds.min(axis=0)
     hit = bound < possible
     applied = np.where(hit, bound, possible)
     applied = np.maximum(applied, -v / dt_s)  # no reversing
-    reason = np.where(hit, np.asarray(REASONS)[tightest],
-                      np.where(possible != cmd, VEHICLE_LIMIT, ""))
+    reason = np.where(hit, tightest, np.where(possible != cmd, VEHICLE_LIMIT, ""))
     return applied, reason

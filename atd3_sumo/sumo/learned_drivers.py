@@ -47,6 +47,7 @@ from pathlib import Path
 from atd3_sumo.driver_population import DRIVER_MODES, MEAN_DRIVER
 from atd3_sumo.observation import FEATURES
 from atd3_sumo.policy_file import Policy
+from atd3_sumo.sumo.collision_rule import collision_rule
 from atd3_sumo.sumo.controller import ControllerConfig, LearnedDriverController
 from atd3_sumo.sumo.geometry import Corridor
 from atd3_sumo.sumo.overlay import apply_overlay, bare_scenario
@@ -55,7 +56,7 @@ from atd3_sumo.sumo.safety_events import collision_record
 from atd3_sumo.sumo.scenario import Scenario
 from atd3_sumo.sumo.selection import LearnedSelection
 from atd3_sumo.sumo.sumo_drivers import SumoDriverEffects
-from atd3_sumo.sumo.sumocfg import POLICY_STEP_HINT, SumoConfigError, scan_routes
+from atd3_sumo.sumo.sumocfg import POLICY_STEP_HINT, RouteScan, SumoConfigError, scan_routes
 from atd3_sumo.sumo.traces import TraceWriter
 from atd3_sumo.sumo.zones import ZoneSpeedCaps
 from atd3_sumo.torch_threads import one_torch_thread
@@ -76,15 +77,16 @@ class LearnedDrivers:
                  seed: int = 0, overlay: str | Path | None = None,
                  scenario: Scenario | None = None, traces_dir: str | Path | None = None,
                  csv: bool = False, config: ControllerConfig | None = None, sumo=None,
-                 device_param: bool = True, marked_ids=None, colour=None,
+                 device_param: bool = True, routes: RouteScan | None = None, colour=None,
                  block_steps: int = 200, drivers: str = "population"):
         """``vtypes`` / ``share`` / ``device_param``: which vehicles are learned (see
         LearnedSelection; ``seed`` seeds the share draw and the glance processes);
         ``overlay``: zones, ad segments and hotspot on the user's network
         (:mod:`atd3_sumo.sumo.overlay`), or ``scenario``: a shipped scenario's layout;
-        ``traces_dir``: folder for ``traces.parquet`` (or ``.csv``); ``marked_ids``:
-        vehicle and flow ids marked with the device parameter in the route files (None:
-        scanned from the simulation's route and additional files); ``colour``: a function
+        ``traces_dir``: folder for ``traces.parquet`` (or ``.csv``); ``routes``: what the
+        route and additional files define (vehicles marked with the device parameter, the
+        vTypes' car-following settings that SUMO's collision rule reads; None: scanned from
+        the simulation's files); ``colour``: a function
         (entropies) -> RGBA rows, to colour learned vehicles each step (sumo-gui);
         ``drivers``: who drives each learned vehicle of a driver-conditioned policy
         (:data:`DRIVER_MODES`): a training driver drawn from (``seed``, vehicle id) alone,
@@ -119,21 +121,23 @@ class LearnedDrivers:
         elif overlay is not None:
             raise ValueError("give an overlay or a scenario, not both")
         self.scenario = scenario
-        if marked_ids is None:
-            marked_ids = scan_routes(_option_files(sumo, "route-files")
-                                     + _option_files(sumo, "additional-files")).device_ids \
-                if device_param else frozenset()
-        self.marked_ids = frozenset(marked_ids)
-        self.corridor = Corridor.of(scenario)
-        self.caps = ZoneSpeedCaps(scenario.zones, sumo)
-        self.controller = LearnedDriverController(policy, scenario, self.corridor, self.caps,
-                                                  seed=seed * 2 + 1, dt_s=self.dt_s,
-                                                  config=config, sumo=sumo)
-        self.effects = SumoDriverEffects(scenario, self.corridor, self.caps, self.dt_s,
-                                         seed=seed * 2 + 2, sumo=sumo)
+        if routes is None:
+            routes = scan_routes(_option_files(sumo, "route-files")
+                                 + _option_files(sumo, "additional-files"))
+        self.marked_ids = routes.device_ids if device_param else frozenset()
+        self.collision_rule = collision_rule(sumo, routes.car_following)
+        """SUMO's collision rule in force, which learned drivers keep."""
         self.step_method = "ballistic" if sumo.simulation.getOption(
             "step-method.ballistic") == "true" else "euler"
         """SUMO's position update; the policy learned the ballistic one (the trapezoid)."""
+        self.corridor = Corridor.of(scenario)
+        self.caps = ZoneSpeedCaps(scenario.zones, sumo)
+        self.controller = LearnedDriverController(
+            policy, scenario, self.corridor, self.caps, seed=seed * 2 + 1, dt_s=self.dt_s,
+            config=config, sumo=sumo, collision_rule=self.collision_rule,
+            ballistic=self.step_method == "ballistic")
+        self.effects = SumoDriverEffects(scenario, self.corridor, self.caps, self.dt_s,
+                                         seed=seed * 2 + 2, sumo=sumo)
         if self.step_method == "euler":
             warnings.warn(
                 "the simulation integrates positions with SUMO's default Euler update "
@@ -197,10 +201,12 @@ class LearnedDrivers:
                 self._learned_ids.add(vid)
             else:
                 others.append(vid)
-        self.teleports += sumo.simulation.getStartingTeleportNumber()
+        teleported = sumo.simulation.getStartingTeleportIDList()
+        self.teleports += len(teleported)
         collisions = sumo.simulation.getCollisions()
         self.controller.sync(arrived, learned,
-                             {x for c in collisions for x in (c.collider, c.victim)}, driver_z)
+                             {x for c in collisions for x in (c.collider, c.victim)}, driver_z,
+                             teleported)
         self.effects.sync(arrived, others)
         self.effects.step()
         with one_torch_thread():  # commands last as long as the last call's interval
@@ -279,7 +285,11 @@ class LearnedDrivers:
 
     def summary(self) -> dict:
         """What the run did so far: vehicles, learned drivers and how they were chosen,
-        control and hand-overs, the envelope, glances, collisions, faults, window breaks."""
+        control and hand-overs, the envelope, glances, collisions, faults, window breaks.
+        ``collisions`` are the pairs SUMO reported under the run's own collision rule
+        (:attr:`collision_rule`: by SUMO's default a gap below the follower's minGap);
+        ``learned_followers_in_contact`` counts physical contact (a bumper gap of 0 or less)
+        of a learned follower with the vehicle ahead, whatever that rule."""
         tally, departed = self.tally, self.vehicles
         learned = len(self._learned)
         pairs = {tuple(sorted((c["collider"], c["victim"]))) for c in self.collisions}
@@ -306,6 +316,7 @@ class LearnedDrivers:
                         "sumo": self.effects.glances.glances_started},
             "collisions": len(pairs),
             "collisions_involving_learned": len(learned_pairs),
+            "learned_followers_in_contact": tally.contact_events,
             "signals": {"stop_lines_passed": controller.signals.passed,
                         "red_entries": len(controller.red_entries),
                         "red_entries_under_learned_control": sum(

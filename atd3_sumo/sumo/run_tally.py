@@ -8,6 +8,7 @@ from collections import Counter
 import numpy as np
 import pandas as pd
 
+from atd3_sumo.sumo.right_of_way import STOP_LINE_PREFIX
 from atd3_sumo.sumo.traces import HANDOVER_REASONS, INTERVENTION_REASONS
 
 
@@ -29,7 +30,9 @@ def event_starts(prev_ids, prev_flags, ids, flags) -> np.ndarray:
 class RunTally:
     """What a run summary counts, accumulated step by step (the trace itself is streamed
     to disk, not kept): vehicle-steps and events per reason, learned-control steps, the
-    envelope test of every decision, hard braking of learned drivers."""
+    envelope test of every decision, hard braking of learned drivers, and their physical
+    contacts: a bumper gap of 0 or less to the vehicle ahead (``getLeader`` on the lanes; a
+    merging foe's distance is no gap and is left out), whatever SUMO's collision rule counts."""
 
     def __init__(self):
         self.vehicle_steps = 0
@@ -41,7 +44,8 @@ class RunTally:
         self.decisions_inside = 0
         self.hard_braking_steps = 0
         self.hard_braking_events = 0
-        self._prev = (np.array([], str), np.array([], str), np.array([], str))
+        self.contact_events = 0
+        self._prev = (np.array([], str),) * 4
 
     def add(self, cols: dict) -> None:
         """Count one step's columns (controller order: ascending vehicle id)."""
@@ -50,7 +54,7 @@ class RunTally:
         self.vehicle_steps += len(ids)
         self.max_at_once = max(self.max_at_once, len(ids))
         self.learned_control_steps += int(np.count_nonzero(cols["control"] == "learned"))
-        prev_ids, prev_reason, prev_brake = self._prev
+        prev_ids, prev_reason, prev_brake, prev_contact = self._prev
         self.reason_steps.update(reason[reason != ""].tolist())
         new = event_starts(prev_ids, prev_reason, ids, reason)
         self.reason_events.update(reason[new].tolist())
@@ -62,7 +66,17 @@ class RunTally:
         self.hard_braking_steps += int(np.count_nonzero(brake != ""))
         self.hard_braking_events += int(np.count_nonzero(
             event_starts(prev_ids, prev_brake, ids, brake)))
-        self._prev = (ids, reason, brake)
+        contact = np.full(len(ids), "", dtype=object)
+        if "gap_m" in cols:
+            leader = np.asarray(cols["leader"], dtype=str)
+            with np.errstate(invalid="ignore"):
+                touching = (np.asarray(cols["gap_m"]) <= 0) & (reason != "junction_foe") & \
+                    ~np.char.startswith(leader, STOP_LINE_PREFIX)
+            contact[touching] = leader[touching]
+        contact = contact.astype(str)
+        self.contact_events += int(np.count_nonzero(
+            event_starts(prev_ids, prev_contact, ids, contact)))
+        self._prev = (ids, reason, brake, contact)
 
     def reasons(self) -> dict:
         """Handovers to SUMO and fail-safe interventions, as vehicle-steps and as events."""

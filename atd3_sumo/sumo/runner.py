@@ -46,6 +46,7 @@ from atd3_sumo.sumo.learned_drivers import LearnedDrivers
 from atd3_sumo.sumo.safety_events import COLLISION_COLUMNS, emergency_braking_warnings
 from atd3_sumo.sumo.scenario import LEARNED_TYPE, Scenario, write_demand
 from atd3_sumo.sumo.ssm import read_ssm_conflicts, ssm_summary
+from atd3_sumo.sumo.sumocfg import RouteScan
 from atd3_sumo.sumo.tables import CsvToParquet
 from atd3_sumo.torch_threads import one_torch_thread
 
@@ -226,7 +227,7 @@ def run_scenario(scenario: Scenario, policy: Policy, out_dir: str | Path,
                               Corridor.of(scenario).edge_length_m)
         return Launch(sumo_command(scenario, demand, staging, cfg, duration) + hook.sumo_args(),
                       int(round(duration / DT_S)), vtypes=(LEARNED_TYPE,), share=None,
-                      device_param=False, marked_ids=frozenset(), gui=gui)
+                      device_param=False, gui=gui)
 
     return _run(setup, scenario, policy, out_dir, cfg, hook, {"scenario": scenario.name},
                 {"learned_share_requested": share})
@@ -246,8 +247,8 @@ class Launch:
     """Seeded share of the other vehicles that are learned."""
     device_param: bool = True
     """Whether has.atd3.device marks learned drivers."""
-    marked_ids: frozenset = frozenset()
-    """Vehicle and flow ids marked with has.atd3.device in the route files."""
+    routes: RouteScan | None = None
+    """What the route and additional files define (None: LearnedDrivers scans them)."""
     taken: frozenset = frozenset()
     """Output options the user's configuration sets itself (left to it)."""
     gui: bool = False
@@ -315,7 +316,7 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
         command += [str(a) for a in sumo_args]
         steps = None if end is None else int(round((end - begin) / DT_S))
         return Launch(command, steps, vtypes=vtypes, share=cfg.share,
-                      marked_ids=scan.device_ids, taken=taken, gui=gui, own_collisions=True,
+                      routes=scan, taken=taken, gui=gui, own_collisions=True,
                       save_state=None if save_state is None else Path(save_state).resolve())
 
     return _run(setup, scenario, policy, out_dir, cfg, StepHook(),
@@ -416,8 +417,9 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
                                      scenario=scenario, traces_dir=staging, csv=cfg.csv,
                                      config=cfg.controller, sumo=sumo,
                                      device_param=launch.device_param,
-                                     marked_ids=launch.marked_ids, colour=colour,
+                                     routes=launch.routes, colour=colour,
                                      drivers=cfg.drivers)
+            collision |= drivers.collision_rule.describe()
             from tqdm import tqdm
 
             bar = tqdm(total=launch.steps, desc=f"{scenario.name}", unit="step",
@@ -585,19 +587,10 @@ def stderr_to(path: Path):
 
 
 def _collision_settings(sumo) -> dict:
-    """The collision options in force; warns once when they would count the tight gaps of
-    NGSIM-like queues as collisions."""
+    """The collision options in force (the rule each vType's learned drivers keep is added
+    by :meth:`CollisionRule.describe`)."""
     get = sumo.simulation.getOption
-    settings = {"action": get("collision.action"),
-                "mingap_factor": float(get("collision.mingap-factor")),
-                "check_junctions": get("collision.check-junctions") == "true",
-                "time_to_teleport_s": float(get("time-to-teleport"))}
-    if settings["mingap_factor"] != 0:
-        warnings.warn(
-            f"collision.mingap-factor is {get('collision.mingap-factor')}: SUMO counts a "
-            "collision whenever a gap falls below that fraction of the follower's minGap (a "
-            "negative value: the vType's collisionMinGapFactor, 1 by default). Real drivers "
-            "in NGSIM queues keep gaps under a typical minGap of 2.5 m, so learned drivers' "
-            "normal tight gaps may count as collisions; <collision.mingap-factor value=\"0\"/> "
-            "counts physical contact only", stacklevel=2)
-    return settings
+    return {"action": get("collision.action"),
+            "mingap_factor": float(get("collision.mingap-factor")),
+            "check_junctions": get("collision.check-junctions") == "true",
+            "time_to_teleport_s": float(get("time-to-teleport"))}

@@ -150,6 +150,10 @@ class RouteScan:
     """Vehicle and flow ids that carry has.atd3.device = true."""
     device_vtypes: frozenset
     """vType ids that carry has.atd3.device = true."""
+    car_following: dict = field(default_factory=dict)
+    """vType id -> (its carFollowModel or None: the simulation's default, its
+    collisionMinGapFactor or None: the model's default), from the vType's attributes or
+    its nested ``<carFollowing-MODEL>`` element."""
 
     def used_vtypes(self) -> frozenset:
         """vType ids that some vehicle can get: named directly, or through a distribution."""
@@ -178,6 +182,7 @@ VEHICLE_TAGS = ("vehicle", "flow", "trip")
 def scan_routes(files) -> RouteScan:
     """Scan route / additional files (streamed: large route files stay cheap)."""
     vtypes, dists, used, marked, marked_types = set(), {}, set(), set(), set()
+    car_following = {}
     for f in files:
         if not Path(f).is_file():
             raise FileNotFoundError(f"route or additional file {f} does not exist")
@@ -192,6 +197,7 @@ def scan_routes(files) -> RouteScan:
                     parent = stack[-1] if stack else None
                     if el.tag == "vType":
                         vtypes.add(el.get("id"))
+                        car_following[el.get("id")] = _car_following(el, f)
                         if _marked(el):
                             marked_types.add(el.get("id"))
                         if parent is not None and parent.tag == "vTypeDistribution":
@@ -208,7 +214,30 @@ def scan_routes(files) -> RouteScan:
         except ET.ParseError as exc:
             raise SumoConfigError(f"{f} is not valid XML: {exc}") from exc
     return RouteScan(frozenset(vtypes), {k: tuple(v) for k, v in dists.items()},
-                     frozenset(used), frozenset(marked), frozenset(marked_types))
+                     frozenset(used), frozenset(marked), frozenset(marked_types),
+                     car_following)
+
+
+CAR_FOLLOWING_PREFIX = "carFollowing-"
+"""Tag prefix of a vType's nested car-following element (``<carFollowing-IDM .../>``)."""
+
+
+def _car_following(vtype: ET.Element, path) -> tuple[str | None, float | None]:
+    """(carFollowModel, collisionMinGapFactor) a vType element sets, None where it sets
+    none; a nested ``<carFollowing-MODEL>`` element names the model and may carry the
+    factor too, as SUMO reads it."""
+    model, factor = vtype.get("carFollowModel"), vtype.get("collisionMinGapFactor")
+    for child in vtype:
+        if child.tag.startswith(CAR_FOLLOWING_PREFIX):
+            model = child.tag[len(CAR_FOLLOWING_PREFIX):]
+            factor = child.get("collisionMinGapFactor", factor)
+    if factor is None:
+        return model, None
+    try:
+        return model, float(factor)
+    except ValueError as exc:
+        raise SumoConfigError(f"{path}: vType {vtype.get('id')!r} has collisionMinGapFactor "
+                              f"{factor!r}, not a number") from exc
 
 
 def _open_xml(path):

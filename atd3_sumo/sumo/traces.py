@@ -36,7 +36,8 @@ TRACE_FLAGS = ("attention_entropy", "in_zone", "in_ad", "glancing", "control", "
 HANDOVER_REASONS = ("warmup", "no_leader", "lane_end", "right_of_way", "junction_foe",
                     "out_of_envelope", "invalid_action")
 """Reasons for which SUMO drives a learned vehicle for a step."""
-INTERVENTION_REASONS = ("vehicle_limit", "speed_limit", "zone_limit", "safe_speed")
+INTERVENTION_REASONS = ("vehicle_limit", "speed_limit", "zone_limit", "safe_speed",
+                        "collision_gap")
 """Reasons for which a fail-safe bounded a learned acceleration (atd3_sumo.sumo.failsafe)."""
 _STRING_COLUMNS = {"vehicle", "edge", "lane", "leader", "control", "reason"}
 _BOOL_COLUMNS = {"in_zone", "in_ad", "glancing"}
