@@ -173,24 +173,28 @@ def test_stopping_distances_by_hand():
 
 
 @pytest.mark.parametrize("ballistic", [False, True])
-def test_the_collision_gap_holds_whatever_the_leader_does(ballistic):
-    """A follower that always asks for full throttle, bounded by the fail-safes, never closes
-    below SUMO's collision gap (2.5 m), whether the leader cruises, accelerates, slows, or
-    brakes at the fail-safe's 7.5 m/s² after 0-3 s: every start from which that is possible
+@pytest.mark.parametrize("leader_brakes_mps2", [4.5, 7.5])
+def test_the_collision_gap_holds_whatever_the_leader_does(ballistic, leader_brakes_mps2):
+    """A follower (decel 4.5 m/s²) that always asks for full throttle, bounded by the
+    fail-safes, never closes below SUMO's collision gap (2.5 m) while the leader brakes at
+    most at its own decel (4.5 m/s², what SUMO's models assume), and never below the plain
+    safe speed's 0.5 m when it brakes at 7.5 m/s²: whether the leader cruises, accelerates,
+    slows, or brakes fully after 0-3 s, from every start from which that is possible
     (speeds 0-30 m/s, gaps 2.5-80 m), each step integrated by SUMO's update in force."""
-    cfg, dt, b, floor = FailSafeConfig(), 0.1, 7.5, 2.5
+    cfg, dt, decel, floor = FailSafeConfig(), 0.1, 4.5, 2.5
     grid = np.array(np.meshgrid(np.linspace(0, 30, 11), np.linspace(0, 30, 11),
                                 [2.5, 2.6, 3.0, 5.0, 10.0, 20.0, 80.0], [0, 1, 5, 30],
                                 [0.0, 1.5, -2.0, 3.0])).reshape(5, -1)
     v, vl, gap, brake_at, lead_accel = grid
-    possible = v <= safe_speed_mps(gap, v, vl, dt, b, b, floor + cfg.collision_margin_m,
-                                   ballistic)
+    possible = v <= safe_speed_mps(gap, v, vl, dt, decel, decel,
+                                   floor + cfg.collision_margin_m, ballistic)
     v, vl, gap, brake_at, lead_accel = (a[possible] for a in grid)
     n, inf = len(v), np.full(len(v), np.inf)
-    worst = np.inf
+    rule = (np.full(n, floor), np.full(n, decel), np.full(n, decel))
+    worst, b = np.inf, leader_brakes_mps2
     for k in range(300):
         a, _ = apply_failsafes(np.full(n, 3.0), v, gap, vl, inf, inf, dt, cfg,
-                               collision_gap_m=np.full(n, floor), ballistic=ballistic)
+                               collision=rule, ballistic=ballistic)
         v2 = v + a * dt
         al = np.where(k >= brake_at, -b, lead_accel)
         vl2 = np.maximum(vl + al * dt, 0.0)
@@ -201,22 +205,22 @@ def test_the_collision_gap_holds_whatever_the_leader_does(ballistic):
             gap = gap + (vl2 - v2) * dt
         v, vl = v2, vl2
         worst = min(worst, float(gap.min()))
-    assert n > 1000 and worst >= floor
+    assert n > 1000 and worst >= (floor if b == decel else cfg.safe_gap_m)
 
 
 def test_the_collision_gap_is_its_own_intervention():
     """A follower creeping at 0.5 m/s 2.55 m behind a standing car: the plain safe speed
     (0.5 m) lets it speed up, SUMO's collision gap (minGap 2.5 m) does not: that change is
-    'collision_gap'."""
+    'collision_gap'; a gap of 0 (physical contact counts) adds no rule."""
     cfg = FailSafeConfig()
     args = ([1.0, 1.0], [0.5, 0.5], [2.55, 2.55], [0.0, 0.0], [30.0, 30.0], [np.inf, np.inf],
             0.1, cfg)
-    applied, reason = apply_failsafes(*args, collision_gap_m=[0.0, 2.5])
+    applied, reason = apply_failsafes(*args, collision=([0.0, 2.5], [4.5, 4.5], [4.5, 4.5]))
     assert list(reason) == ["", "collision_gap"]
     assert applied[0] == 1.0 and applied[1] < 0
     # closer than the plain safe speed allows too: named safe_speed, as before
     applied, reason = apply_failsafes([0.5], [3.0], [0.6], [0.0], [30.0], [np.inf], 0.1, cfg,
-                                      collision_gap_m=[2.5])
+                                      collision=([2.5], [4.5], [4.5]))
     assert list(reason) == ["safe_speed"]
 
 

@@ -173,6 +173,7 @@ class LearnedDriverController:
         self._interval_s = self.dt_s  # until the next step
         self._lane_path: dict[str, tuple] = {}  # internal lane -> it and its internal successors
         self._lane_foes: dict[str, tuple] = {}  # internal lane -> its internal foe lanes
+        self._leader_decel: dict[str, float] = {}  # vehicle -> its apparent decel, m/s²
         self.window_breaks: Counter = Counter()
         """Observations after which the window was kept across a break: leader_changes
         (another leader than the step before), lane_changes (another lane of the same
@@ -306,6 +307,7 @@ class LearnedDriverController:
         for vid in teleported:
             self.signals.forget(vid)
         for vid in arrived:
+            self._leader_decel.pop(vid, None)
             if vid in self._slot and vid in colliding:
                 self.faults["removed_vehicles"] += 1
             self.forget(vid)
@@ -620,10 +622,7 @@ class LearnedDriverController:
             reason[k[~valid]] = "invalid_action"
             k, accel = k[valid], out.accel_mps2[valid]
             slots = obs["slots"][k]
-            # SUMO's collision gap is kept to vehicles; a stop line is reached as SUMO's
-            # drivers reach it
-            collision_gap = np.where([x.startswith(STOP_LINE_PREFIX) for x in
-                                      obs["leader"][k]], 0.0, self.collision_gap_m[slots])
+            collision = self._collision_rule(obs["leader"][k], slots)
             a, why = apply_failsafes(accel, obs["speed_mps"][k], obs["gap_m"][k],
                                      obs["leader_speed_mps"][k],
                                      np.minimum(obs["lane_limit_mps"][k],
@@ -631,7 +630,7 @@ class LearnedDriverController:
                                      obs["zone_limit_mps"][k], self._interval_s,
                                      self.config.failsafe,
                                      self.emergency_decel_mps2[slots], self.accel_mps2[slots],
-                                     collision_gap, self.ballistic)
+                                     collision, self.ballistic)
             commanded[k], applied[k], reason[k] = accel, a, why
             if out.attention is not None:
                 beta[k] = out.attention[valid]
@@ -639,6 +638,18 @@ class LearnedDriverController:
         ready[k] = True
         return {"ready": ready, "commanded": commanded, "applied": applied, "beta": beta,
                 "in_envelope": in_envelope}
+
+    def _collision_rule(self, leaders, slots) -> tuple:
+        """(collision gap, decel, leader's apparent decel) of SUMO's rule towards each
+        leader (a stop line has none: gap 0); a leader's decel is read once."""
+        line = np.fromiter((x.startswith(STOP_LINE_PREFIX) for x in leaders), bool,
+                           len(leaders))
+        decel_of, get = self._leader_decel, self.sumo.vehicle.getApparentDecel
+        leader_decel = np.array([math.nan if is_line else decel_of[x] if x in decel_of
+                                 else decel_of.setdefault(x, get(x))
+                                 for x, is_line in zip(leaders, line, strict=True)])
+        return (np.where(line, 0.0, self.collision_gap_m[slots]), self.decel_mps2[slots],
+                leader_decel)
 
     def _command(self, obs: dict, ready: np.ndarray, applied: np.ndarray) -> None:
         """Send the learned accelerations; hand the others to SUMO; zone caps where SUMO

@@ -17,11 +17,15 @@ unchanged unless the vehicle cannot do it or one of the upper bounds below is ti
   safe speed with a reaction time of one step, the stopping distances those of SUMO's
   position update in force: Euler or ballistic); the follower brakes at that rate too, or
   at its own vType's emergencyDecel if that is weaker;
-- ``collision_gap``: the same safe speed, stopping at SUMO's collision gap instead (its
-  vType's minGap times the factor SUMO applies, :mod:`atd3_sumo.sumo.collision_rule`, plus
-  ``collision_margin_m``) where that is larger: a rule SUMO imposes, not what the policy
-  learned (it sees bumper-to-bumper gaps, as in NGSIM, where people stand closer than a
-  typical minGap). A command is attributed here when only this floor changes it.
+- ``collision_gap``: keep v(t+dt) <= SUMO's own kind of safe speed towards a vehicle
+  ahead: the one from which the follower, braking at its vType's ``decel`` after one step,
+  stops at SUMO's collision gap (its vType's minGap times the factor SUMO applies,
+  :mod:`atd3_sumo.sumo.collision_rule`, plus ``collision_margin_m``) behind a leader
+  braking at the leader's own (apparent) decel, as SUMO's car-following models assume.
+  A rule SUMO imposes, not what the policy learned (it sees bumper-to-bumper gaps, as in
+  NGSIM, where people stand closer than a typical minGap); braking at ``decel`` suffices,
+  so SUMO's own model can stop the vehicle whenever it is handed over. Named only where
+  the plain safe speed would not have changed the command.
 
 Limits are not emergencies, so a limit bound never asks for more than ``limit_decel_mps2``
 of braking; the safe speed may ask for up to ``emergency_decel_mps2``. A stopped car does not
@@ -88,16 +92,18 @@ def safe_speed_mps(gap_m, speed_mps, leader_speed_mps, dt_s: float, leader_decel
 
 def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_mps,
                     zone_limit_mps, dt_s: float, cfg: FailSafeConfig,
-                    emergency_decel_mps2=None, max_accel_mps2=None, collision_gap_m=None,
+                    emergency_decel_mps2=None, max_accel_mps2=None, collision=None,
                     ballistic: bool = False):
     """Bound commanded accelerations (B,); returns (applied (B,), reason (B,) str, '' = none).
     ``lane_limit_mps``: the vehicle's allowed speed (the legal limit times its speed factor,
     or its maxSpeed, if lower); ``emergency_decel_mps2``: each vehicle's own strongest
     braking (its vType's emergencyDecel), which bounds the command and caps the
     fail-safe's; None = ``cfg.emergency_decel_mps2``; ``max_accel_mps2``: each vehicle's
-    vType accel (None: unbounded); ``collision_gap_m``: each vehicle's gap below which SUMO
-    counts a collision (None: physical contact only); ``ballistic``: SUMO's position update
-    (else Euler's)."""
+    vType accel (None: unbounded); ``collision``: SUMO's collision rule towards the vehicle
+    ahead, (gap_m, decel_mps2, leader_decel_mps2) per vehicle: the gap below which SUMO
+    counts a collision (0: physical contact, which the plain safe speed keeps), the
+    follower's and the leader's decel (None: no such rule); ``ballistic``: SUMO's
+    position update (else Euler's)."""
     b = cfg.emergency_decel_mps2 if emergency_decel_mps2 is None else \
         np.minimum(emergency_decel_mps2, cfg.emergency_decel_mps2)
     cmd = np.asarray(accel_mps2, dtype=np.float64)
@@ -109,21 +115,23 @@ def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_m
     lane = np.asarray(lane_limit_mps, dtype=np.float64)
     if not cfg.obey_speed_limit:
         lane = np.full_like(v, np.inf)
-    floor = cfg.safe_gap_m if collision_gap_m is None else np.maximum(
-        cfg.safe_gap_m, np.asarray(collision_gap_m, dtype=np.float64) + cfg.collision_margin_m)
-
-    def stopping_at(stop_gap_m):
-        safe = safe_speed_mps(gap_m, v, leader_speed_mps, dt_s, cfg.emergency_decel_mps2, b,
-                              stop_gap_m, ballistic)
-        return np.maximum((safe - v) / dt_s, -b)
-
+    safe = safe_speed_mps(gap_m, v, leader_speed_mps, dt_s, cfg.emergency_decel_mps2, b,
+                          cfg.safe_gap_m, ballistic)
     bound_of = {
         "zone_limit": np.maximum((np.asarray(zone_limit_mps, dtype=np.float64) - v) / dt_s,
                                  -cfg.limit_decel_mps2),
         "speed_limit": np.maximum((lane - v) / dt_s, -cfg.limit_decel_mps2),
-        "safe_speed": stopping_at(cfg.safe_gap_m),
-        "collision_gap": stopping_at(floor),
+        "safe_speed": np.maximum((safe - v) / dt_s, -b),
+        "collision_gap": np.full_like(v, np.inf),
     }
+    if collision is not None:
+        rule_gap, decel, leader_decel = (np.asarray(x, dtype=np.float64) for x in collision)
+        ruled = rule_gap > 0
+        decel = np.minimum(decel, b)
+        sumo_safe = safe_speed_mps(gap_m, v, leader_speed_mps, dt_s, leader_decel, decel,
+                                   rule_gap + cfg.collision_margin_m, ballistic)
+        bound_of["collision_gap"] = np.where(ruled, np.maximum((sumo_safe - v) / dt_s, -b),
+                                             np.inf)
     bounds = np.stack([bound_of[r] for r in REASONS])
     tightest = np.asarray(REASONS)[bounds.argmin(axis=0)]
     # the collision floor is named only where the plain safe speed would not have acted
