@@ -78,6 +78,16 @@ def test_cache_hit_then_rebuild_on_changed_source_or_config(sources, tmp_path):
     assert reseeded.reason == "rebuilt: config or cache format changed"
 
 
+def test_unset_optional_setting_keeps_the_digest(sources, tmp_path):
+    cache = tmp_path / "cache"
+    first = prepare([sources], cache)
+    assert "pair_units" not in first.manifest["config"]["load"]  # caches built before it match
+    assert prepare([sources], cache, PrepareConfig(load=LoadConfig(pair_units=None))).cache_hit
+    feet = prepare([sources], tmp_path / "feet", PrepareConfig(load=LoadConfig(pair_units="ft")))
+    assert feet.manifest["digest"] != first.manifest["digest"]  # a setting made is a new key
+    assert np.array_equal(feet.split("train").gap_m, first.split("train").gap_m)  # ft is NGSIM's
+
+
 def test_failed_prepare_leaves_the_old_cache(sources, tmp_path, monkeypatch):
     cache = tmp_path / "cache"
     prepare([sources], cache)

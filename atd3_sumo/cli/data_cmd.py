@@ -1,4 +1,4 @@
-"""`atd3-sumo data ...`: prepare the NGSIM episode cache."""
+"""`atd3-sumo data ...`: prepare the episode cache from NGSIM, OpenACC or plain-format data."""
 
 from __future__ import annotations
 
@@ -7,18 +7,26 @@ from dataclasses import replace
 from pathlib import Path
 
 from atd3_sumo.cli import options
-from atd3_sumo.data.config import EpisodeConfig, LoadConfig, PrepareConfig, SplitConfig
+from atd3_sumo.data.config import (
+    PAIR_UNIT_SCALE_M,
+    EpisodeConfig,
+    LoadConfig,
+    PrepareConfig,
+    SplitConfig,
+)
 from atd3_sumo.data.paths import default_source_dir
 
 
 def register(subparsers) -> None:
     """Add the `data` command group."""
-    data = subparsers.add_parser("data", help="NGSIM ingestion and the episode cache")
+    data = subparsers.add_parser("data", help="car-following data ingestion and the episode cache")
     sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
     p = sub.add_parser(
         "prepare",
-        help="load NGSIM sources, cut episodes, split by driver, cache them",
-        description="Load every NGSIM file found under the sources (any mix of layouts), "
+        help="load NGSIM, OpenACC or plain-format sources, cut episodes, split by driver, "
+        "cache them",
+        description="Load every car-following file found under the sources (any mix of the "
+        "layouts in docs/data_formats.md), "
         "validate it, cut fixed-length episodes, split train/validation/test by driver and "
         "cache them. Reuses the cache when sources and settings are unchanged.",
     )
@@ -27,7 +35,14 @@ def register(subparsers) -> None:
         action="append",
         type=Path,
         metavar="DIR",
-        help=f"NGSIM file or directory, repeatable (default {default_source_dir()})",
+        help="source file or directory, repeatable: NGSIM, OpenACC or the plain "
+        f"leader-follower format, see docs/data_formats.md (default {default_source_dir()})",
+    )
+    p.add_argument(
+        "--units",
+        choices=sorted(PAIR_UNIT_SCALE_M),
+        help="length unit of pair-column files (t, x_follower, ...) whose manifest.csv has no "
+        "units column (default: ft, NGSIM's I-80 unit; a manifest's units always win)",
     )
     options.add_cache(p, "written here")
     p.add_argument(
@@ -57,7 +72,8 @@ def _prepare(args: argparse.Namespace) -> int:
     from atd3_sumo.data.prepare import format_summary, prepare
 
     config = PrepareConfig(
-        load=replace(LoadConfig(), on_invalid="raise" if args.strict else "reject"),
+        load=replace(LoadConfig(), on_invalid="raise" if args.strict else "reject",
+                     pair_units=args.units),
         episodes=EpisodeConfig(warmup_steps=args.warmup_steps, sim_steps=args.episode_steps),
         split=SplitConfig(seed=args.seed),
     )

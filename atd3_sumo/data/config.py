@@ -9,7 +9,10 @@ import json
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
-from atd3_sumo.units import DT_S
+from atd3_sumo.units import DT_S, FT_TO_M
+
+PAIR_UNIT_SCALE_M = {"ft": FT_TO_M, "m": 1.0}
+"""Metres per length unit a pair-column file may be in (:attr:`LoadConfig.pair_units`)."""
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,9 @@ class LoadConfig:
     """Sampling interval every source must have, s."""
     on_invalid: Literal["reject", "raise"] = "reject"
     """'reject': drop an invalid pair (or file) and list it in the report; 'raise': stop."""
+    pair_units: Literal["m", "ft"] | None = None
+    """Length unit (m or ft; speeds per s, accelerations per s²) of pair-column files
+    (t, x_follower, ...) whose manifest.csv declares none; None: ft, NGSIM's I-80 unit."""
 
 
 @dataclass(frozen=True)
@@ -74,5 +80,9 @@ class PrepareConfig:
     """Split settings."""
 
     def to_dict(self) -> dict:
-        """JSON form, as stored in (and read back from) the cache manifest."""
-        return json.loads(json.dumps(asdict(self)))
+        """JSON form, as stored in (and read back from) the cache manifest. Settings left at
+        None are left out: an optional setting added later keeps the digests of caches
+        built before it."""
+        groups = json.loads(json.dumps(asdict(self)))
+        return {name: {k: v for k, v in group.items() if v is not None}
+                for name, group in groups.items()}

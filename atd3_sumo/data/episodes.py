@@ -71,7 +71,9 @@ def split_by_driver(episodes: EpisodeSet, cfg: SplitConfig) -> dict[str, Episode
 
     Each site's drivers (sorted, then shuffled by a generator seeded with the seed and the
     site name, so one site's split does not depend on the others) are dealt out by
-    ``cfg.fractions``; a site with at least three drivers gets at least one in each split.
+    ``cfg.fractions``; a site with at least three drivers gets at least one in each split
+    (with the default 0.7/0.15/0.15: 3 drivers 1/1/1, 4 drivers 2/1/1, 8 drivers 6/1/1), a
+    site with one or two puts them all in train.
     """
     if not np.isclose(sum(cfg.fractions), 1.0) or min(cfg.fractions) < 0:
         raise ValueError(f"split fractions {cfg.fractions} must be >= 0 and sum to 1")

@@ -314,6 +314,7 @@ def format_summary(prepared: PreparedData) -> str:
     m = prepared.manifest
     ep = m["config"]["episodes"]
     rows = ep["warmup_steps"] + ep["sim_steps"]
+    w = max(8, *(len(site) + 2 for sites in m["counts"].values() for site in sites))
     lines = [
         f"NGSIM episodes in {prepared.cache_dir} ({prepared.reason})",
         f"episode = {ep['warmup_steps']} warm-up + {ep['sim_steps']} simulated rows = {rows} "
@@ -321,7 +322,7 @@ def format_summary(prepared: PreparedData) -> str:
         "dropped; split by driver, stratified by site, seed "
         f"{m['config']['split']['seed']}",
         "",
-        f"{'split':<11}{'site':<8}{'drivers':>8}{'episodes':>9}{'rows':>9}"
+        f"{'split':<11}{'site':<{w}}{'drivers':>8}{'episodes':>9}{'rows':>9}"
         f"{'speed m/s':>16}{'gap m':>16}",
     ]
     for split, sites in m["counts"].items():
@@ -331,7 +332,7 @@ def format_summary(prepared: PreparedData) -> str:
                 for k in ("speed_mps", "gap_m")
             ]
             lines.append(
-                f"{split:<11}{site:<8}{c['drivers']:>8}{c['episodes']:>9}{c['rows']:>9}"
+                f"{split:<11}{site:<{w}}{c['drivers']:>8}{c['episodes']:>9}{c['rows']:>9}"
                 f"{rng[0]:>16}{rng[1]:>16}"
             )
     lines += ["", "sources:"]

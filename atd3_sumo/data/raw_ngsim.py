@@ -35,6 +35,7 @@ from atd3_sumo.data.table import (
     RECORDED,
     IngestReport,
     check_numeric_columns,
+    open_text,
     read_csv_table,
     require_columns,
     validate_pairs,
@@ -81,7 +82,7 @@ def read_raw_ngsim(path: Path) -> pd.DataFrame:
     """Read a raw NGSIM file (CSV with header, or header-less whitespace .txt); the columns
     it uses are numbers, or DataValidationError names the file, row and column."""
     path = Path(path)
-    with open(path, errors="replace") as f:  # a binary file is named by the reader below
+    with open_text(path) as f:  # a binary file is named by the reader below
         first = f.readline()
     if first[:1].isdigit():
         fields = first.split()

@@ -9,6 +9,7 @@ every split or rejection is recorded in an :class:`IngestReport`.
 
 from __future__ import annotations
 
+import gzip
 import re
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -22,7 +23,7 @@ from atd3_sumo.data.config import LoadConfig
 PAIR_COLUMNS = {
     "driver_id": "follower identity 'site:period:vehicle', the unit of the split",
     "source": "source layout, e.g. 'i80_reconstructed'",
-    "site": "road, e.g. 'I-80'",
+    "site": "road or track, e.g. 'I-80', 'OpenACC motorway'",
     "pair_id": "one continuous follower-leader segment (unique over all sources)",
     "leader_id": "leader vehicle id as the source names it ('' when the source has none)",
     "t_s": "time in the source's clock, s",
@@ -53,6 +54,10 @@ FORWARD_DIFFERENCE = "forward_difference"
 RECORDED = "recorded"
 GAP_TOLERANCE_M = 0.05
 """Allowed |gap - (leader_position - position - leader_length)|, m (rounding of sources)."""
+MAX_PLAUSIBLE_SPEED_MPS = 70.0
+"""A file whose 99th-percentile speed exceeds this, m/s (252 km/h), is not car following in
+the units assumed (feet read as metres, km/h under an m/s name); one glitch row cannot move
+the percentile, a unit slip moves all of it."""
 
 # Known unit slips: ratio of speed to Δposition/Δt they produce, and what it means.
 _UNIT_SLIPS = (
@@ -117,6 +122,22 @@ class IngestReport:
         return cls([Issue(**i) for i in d.get("issues", [])])
 
 
+def open_text(path: Path):
+    """A source file opened as text, gunzipped on the fly when its name ends in '.gz'
+    (undecodable bytes replaced: the CSV reader names a binary file)."""
+    path = Path(path)
+    if path.suffix.lower() == ".gz":
+        return gzip.open(path, "rt", errors="replace")
+    return open(path, errors="replace")
+
+
+def file_stem(path: Path) -> str:
+    """File name without '.gz' and its format suffix: 'a.csv.gz' and 'a.csv' are both 'a'."""
+    name = Path(path).name
+    name = name[:-3] if name.lower().endswith(".gz") else name
+    return Path(name).stem
+
+
 def require_columns(columns, required, file: str) -> None:
     """Raise naming the file and every missing column."""
     missing = [c for c in required if c not in set(columns)]
@@ -141,6 +162,8 @@ def read_csv_table(path: Path, **kw) -> pd.DataFrame:
     except UnicodeDecodeError as exc:
         raise DataValidationError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") \
             from exc
+    except (gzip.BadGzipFile, EOFError) as exc:
+        raise DataValidationError(f"{path}: not a readable gzip file ({exc})") from exc
     except (pd.errors.ParserError, ValueError) as exc:
         line = re.search(r"line (\d+)", str(exc))
         header_lines = 0 if kw.get("header", "infer") is None else 1
@@ -188,6 +211,44 @@ def check_numeric_columns(
                 f"{path}, row {i + 1}, column {col!r}: {raw[col].iloc[i]} is not a finite number"
             )
     return raw
+
+
+def check_sampling(table: pd.DataFrame, cfg: LoadConfig, file: str) -> None:
+    """Raise unless the file's typical time step (median within pairs) is ``cfg.dt_s``.
+
+    A few irregular steps are left to :func:`validate_pairs` (it rejects or splits those
+    pairs); a file sampled at another rate would lose every pair, so it is refused whole,
+    saying what to do.
+    """
+    same = table["pair_id"].to_numpy()[1:] == table["pair_id"].to_numpy()[:-1]
+    dt = np.diff(table["t_s"].to_numpy(dtype=float))[same]
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    if not len(dt):
+        return
+    step = float(np.median(dt))
+    if abs(step - cfg.dt_s) > 1e-3:
+        raise DataValidationError(
+            f"{file}: rows are {step:.4g} s apart ({1 / step:.3g} Hz), but episodes, the replay "
+            f"and the policy all step at {cfg.dt_s} s ({1 / cfg.dt_s:.3g} Hz): resample the file "
+            f"to one row every {cfg.dt_s} s (e.g. interpolate speeds, gaps and positions at "
+            f"t0 + k × {cfg.dt_s} s) and load it again"
+        )
+
+
+def check_speed_range(table: pd.DataFrame, file: str) -> None:
+    """Raise when speeds are beyond car following (:data:`MAX_PLAUSIBLE_SPEED_MPS`), naming
+    the likely unit slip. Metres read as feet stay plausible and cannot be caught here."""
+    for who, col in (("follower", "speed_mps"), ("leader", "leader_speed_mps")):
+        v = table[col].to_numpy(dtype=float)
+        v = v[np.isfinite(v)]
+        high = float(np.percentile(v, 99)) if len(v) else 0.0
+        if high > MAX_PLAUSIBLE_SPEED_MPS:
+            raise DataValidationError(
+                f"{file}: {who} speeds reach {high:.1f} m/s (99th percentile), above any car "
+                f"following ({MAX_PLAUSIBLE_SPEED_MPS:.0f} m/s): lengths look like feet read as "
+                "metres (pair files: declare units ft in manifest.csv or pass --units ft) or "
+                "speeds like km/h or mph under an m/s name"
+            )
 
 
 def check_speed_units(table: pd.DataFrame, cfg: LoadConfig, file: str) -> None:
@@ -306,7 +367,8 @@ def validate_pairs(table: pd.DataFrame, cfg: LoadConfig, report: IngestReport) -
 
     The table must hold every column of :data:`PAIR_COLUMNS` except ``dv_mps``, rows of a
     pair in time order; ``accel_mps2`` may be NaN where ``accel_source`` is
-    'forward_difference'. File-wide problems (missing columns, speed units) always raise
+    'forward_difference'. File-wide problems (missing columns, a sampling interval other
+    than ``cfg.dt_s``, speed units, implausible speeds) always raise
     :class:`DataValidationError`. A pair with NaN, non-increasing or irregular time stamps,
     a leader change, a negative speed or gap, or a gap that is not
     leader_position - position - leader_length is rejected and reported
@@ -315,7 +377,9 @@ def validate_pairs(table: pd.DataFrame, cfg: LoadConfig, report: IngestReport) -
     """
     file = str(table["file"].iloc[0]) if len(table) else "<empty table>"
     require_columns(table.columns, [c for c in PAIR_COLUMNS if c != "dv_mps"], file)
-    check_speed_units(table, cfg, file)
+    check_sampling(table, cfg, file)
+    check_speed_units(table, cfg, file)  # names a slip between two columns
+    check_speed_range(table, file)  # a slip of every length column alike
     kept = []
     for pair_id, seg in table.groupby("pair_id", sort=False):
         problem = _first_problem(seg, cfg)
