@@ -30,7 +30,7 @@ from atd3_sumo.sumo.scenario import (
 from atd3_sumo.sumo.zones import zone_speed_limit_mps
 
 
-@pytest.mark.parametrize("name", ["highway", "ring", "ngsim_replay"])
+@pytest.mark.parametrize("name", ["highway", "motorway", "ring", "ngsim_replay"])
 def test_shipped_scenarios_load(name):
     s = load_scenario(name)
     assert s.net_path.is_file()
@@ -38,12 +38,19 @@ def test_shipped_scenarios_load(name):
     assert Corridor.of(s).total_m > 0
 
 
-def test_highway_is_first_class_data(policy):
+@pytest.mark.parametrize("name", ["highway", "motorway"])
+def test_merge_scenarios_are_first_class_data(name):
+    """The hotspot is the merge, the zone ends 0.3 s before it, the study's zones stay clear
+    of the ad."""
+    _merge_scenario(name)
+
+
+def _merge_scenario(name):
     import sumolib
 
     from atd3_sumo.studies.zone_placement import STUDY_OFFSETS_S
 
-    s = load_scenario("highway")
+    s = load_scenario(name)
     corridor = Corridor.of(s)
     net = sumolib.net.readNet(str(s.net_path))
     # the lane that ends where its road goes on, read from the network's connections: the
@@ -60,6 +67,11 @@ def test_highway_is_first_class_data(policy):
     assert s.hotspot.position_m - z.end_m == pytest.approx(0.3 * z.speed_mps, abs=0.01)
     # ... and every placement of the zone study stays clear of the ad
     assert z.end_m - max(STUDY_OFFSETS_S) * z.speed_mps - z.length_m > s.ad_segments[0].end_m
+    return s, net, z
+
+
+def test_highway_lies_in_ngsims_regime(policy):
+    s, net, z = _merge_scenario("highway")
     # NGSIM's regime: no lane lets a learned driver (who keeps to the limit) leave the
     # speed range it was trained on, and the zone speed lies inside it too
     top = policy.envelope.high[0]

@@ -184,7 +184,7 @@ def test_share_selection_is_seeded_per_vehicle(ramps, tmp_path):
 
 
 @pytest.mark.sumo
-@pytest.mark.parametrize("name", ["highway", "ring"])
+@pytest.mark.parametrize("name", ["highway", "motorway", "ring"])
 def test_shipped_scenario_as_sumocfg_gives_the_same_traces(name, tmp_path):
     folder = NETWORKS_DIR / name
     assert main(["run", name, "--duration", "30", "--seed", "3", "--out",

@@ -200,7 +200,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("run", help="run a SUMO scenario headless with learned drivers")
     p.add_argument("scenario", help="your own SUMO configuration (a .sumocfg or any file "
                    "sumo -c reads, run as it is), "
-                   "a shipped scenario name (highway, ring, ngsim_replay) or a scenario "
+                   "a shipped scenario name (highway, motorway, ring, ngsim_replay) or a scenario "
                    "folder / scenario.json")
     p.add_argument("--out", help="output folder, replaced when the run is done (default: "
                    "runs/SCENARIO; for a .sumocfg: NAME.atd3 beside it)")
