@@ -34,6 +34,7 @@ CHECKOUT_DIR: Path | None = (
 _SHIPPED = CHECKOUT_DIR or _PACKAGE_DATA
 
 NETWORKS_DIR = _SHIPPED / "networks"
-"""The shipped scenarios: one folder per scenario (``highway``, ``motorway``, ``ring``, ``ngsim_replay``)."""
+"""The shipped scenarios: one folder per scenario (``highway``, ``motorway``, ``ring``,
+``ngsim_replay``)."""
 POLICY_PATH = _SHIPPED / "policies" / "atd3_ngsim.pt"
 """The shipped ATD3 policy (its model card beside it, ``atd3_ngsim.md``)."""
