@@ -252,3 +252,16 @@ def test_glances_match_the_literature_defaults():
     # do not count fully, so the measured mean sits a little under mean + 0.05 s
     mean_s = steps_glancing * 0.1 / proc.glances_started
     assert 0.45 < mean_s < ad.glance_mean_s + 0.1
+
+
+def test_motorway_lies_in_the_openacc_policys_regime(policy):
+    """The motorway's limit (120 km/h) and zone speed lie inside the envelope of the policy
+    trained on NGSIM + OpenACC, and beyond the NGSIM-only default's."""
+    from atd3_sumo.policy_file import load_policy
+    from atd3_sumo.shipped import POLICY_PATH
+
+    s, net, z = _merge_scenario("motorway")
+    fast = load_policy(POLICY_PATH.with_name("atd3_ngsim_openacc.pt"))
+    top = max(lane.getSpeed() for e in net.getEdges() for lane in e.getLanes())
+    assert top <= fast.envelope.high[0] and fast.envelope.low[0] < z.speed_mps < top
+    assert policy.envelope.high[0] < z.speed_mps
