@@ -622,7 +622,9 @@ class LearnedDriverController:
             reason[k[~valid]] = "invalid_action"
             k, accel = k[valid], out.accel_mps2[valid]
             slots = obs["slots"][k]
-            collision = self._collision_rule(obs["leader"][k], slots)
+            # no rule where contact is the rule (the shipped scenarios): nothing to read
+            collision = self._collision_rule(obs["leader"][k], slots) \
+                if self.collision_gap_m[slots].any() else None
             a, why = apply_failsafes(accel, obs["speed_mps"][k], obs["gap_m"][k],
                                      obs["leader_speed_mps"][k],
                                      np.minimum(obs["lane_limit_mps"][k],
