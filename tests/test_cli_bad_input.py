@@ -56,7 +56,7 @@ CASES = [
     ("scenario_not_json", "run {tmp}/s_not_json --out {tmp}/o", "is not valid JSON"),
     ("scenario_text_for_a_number", "run {tmp}/s_share_text --out {tmp}/o",
      "learned_share must be a finite number, got 'lots'"),
-    ("scenario_unknown_name", "run motorway --out {tmp}/o", "no scenario 'motorway'"),
+    ("scenario_unknown_name", "run autobahn --out {tmp}/o", "no scenario 'autobahn'"),
     # option values out of range
     ("share_above_1", "run ring --share 1.5 --out {tmp}/o", "argument --share: 1.5 is outside"),
     ("duration_zero", "run ring --duration 0 --out {tmp}/o",
