@@ -56,7 +56,7 @@ class FailSafeConfig:
     """Gap the safe speed keeps when both cars have stopped, m."""
     collision_margin_m: float = 0.02
     """Kept above SUMO's collision gap, m: floating point, and the ballistic update's stop
-    within a step (at most 1 cm in the test of every start)."""
+    within a step (tests/test_sumo_scenario.py sweeps the starts and leader behaviours)."""
     limit_decel_mps2: float = 3.0
     """Strongest braking used to get back under a speed limit, m/s² (positive)."""
     obey_speed_limit: bool = True
