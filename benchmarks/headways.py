@@ -6,7 +6,7 @@ learned-driver API in a plain libsumo loop: with its learned vType driven by the
 driver-conditioned policy) two more runs: its learned vehicles each drawn from its training
 drivers (the population), and all of them its unknown driver (``--drivers mean``, the same
 network as one homogeneous driver). Every vehicle's time gap is sampled once a second where
-it follows at 5-15 m/s (:mod:`atd3_sumo.sumo.headways`); the learned drivers' samples,
+it follows at 5-15 m/s (:mod:`atd3_sumo.sumo.outputs.headways`); the learned drivers' samples,
 SUMO's IDM drivers' (share 0 run) and the recorded followers of the training split's I-80
 drivers are compared by their Kolmogorov-Smirnov distance to NGSIM.
 
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atd3_sumo.sumo.headways import (
+from atd3_sumo.sumo.outputs.headways import (
     HeadwayConfig,
     HeadwaySampler,
     episode_headways,
@@ -42,7 +42,7 @@ def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, se
     import libsumo
 
     from atd3_sumo.sumo.binaries import sumo_binary
-    from atd3_sumo.sumo.learned_drivers import LearnedDrivers
+    from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 
     libsumo.start([sumo_binary("sumo"), "-c", str(HIGHWAY), "--seed", str(seed), "--scale",
                    repr(demand_scale), "--end", repr(duration_s), "--no-step-log", "true",

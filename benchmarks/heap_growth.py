@@ -52,8 +52,8 @@ def main() -> None:
     args = ap.parse_args()
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.shipped import POLICY_PATH
-    from atd3_sumo.sumo.runner import RunConfig, SSMConfig, run_scenario
-    from atd3_sumo.sumo.scenario import load_scenario
+    from atd3_sumo.sumo.run.runner import RunConfig, SSMConfig, run_scenario
+    from atd3_sumo.sumo.scenario.description import load_scenario
 
     libc = ctypes.CDLL("libc.so.6")
     libc.mallinfo2.restype = _MallInfo2

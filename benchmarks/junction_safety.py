@@ -1,10 +1,11 @@
 """Safety of learned drivers at signals, junctions and merges on a SUMO configuration,
 beside SUMO's own drivers in the same run.
 
-Runs the configuration with libsumo and :class:`~atd3_sumo.sumo.learned_drivers.LearnedDrivers`
-(a seeded share of learned drivers) and counts, for learned and for SUMO-driven vehicles
-alike, the passages of a signal's stop line on red or red-yellow
-(:class:`~atd3_sumo.sumo.right_of_way.SignalEntries`, every vehicle read every step; a
+Runs the configuration with libsumo and
+:class:`~atd3_sumo.sumo.control.learned_drivers.LearnedDrivers` (a seeded share of
+learned drivers) and counts, for learned and for SUMO-driven vehicles alike, the passages
+of a signal's stop line on red or red-yellow
+(:class:`~atd3_sumo.sumo.control.right_of_way.SignalEntries`, every vehicle read every step; a
 vehicle SUMO teleports, e.g. past the junction after a collision, is no passage) and the
 collisions; for the learned drivers also the share of their vehicle-steps under learned
 control (of all, and of those following a leader after the warm-up) and the hand-overs
@@ -32,8 +33,8 @@ from pathlib import Path
 
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.shipped import POLICY_PATH
-from atd3_sumo.sumo.learned_drivers import LearnedDrivers
-from atd3_sumo.sumo.right_of_way import SignalEntries, link_states, step_reach_m
+from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
+from atd3_sumo.sumo.control.right_of_way import SignalEntries, link_states, step_reach_m
 from atd3_sumo.torch_threads import one_torch_thread
 
 RULES = {"own_rule": [],
@@ -130,7 +131,7 @@ def _learned_while_following(trace) -> float | None:
 
 def libsumo_begin(cfg: Path) -> float:
     """The configuration's begin time, s (0 when it sets none)."""
-    from atd3_sumo.sumo.sumocfg import read_sumocfg
+    from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
 
     return read_sumocfg(cfg).begin_s
 

@@ -69,9 +69,9 @@ def main(argv: list[str] | None = None) -> None:
     if not 0 <= args.transient < args.duration:
         raise SystemExit("--transient must lie in [0, --duration)")
     from atd3_sumo.policy_file import load_policy
-    from atd3_sumo.sumo.geometry import Corridor
-    from atd3_sumo.sumo.runner import RunConfig, run_scenario
-    from atd3_sumo.sumo.scenario import load_scenario
+    from atd3_sumo.sumo.run.runner import RunConfig, run_scenario
+    from atd3_sumo.sumo.scenario.description import load_scenario
+    from atd3_sumo.sumo.scenario.geometry import Corridor
 
     scenario = load_scenario(args.scenario)
     corridor = Corridor.of(scenario)

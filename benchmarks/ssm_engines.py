@@ -23,8 +23,8 @@ import pandas as pd
 
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.shipped import POLICY_PATH
-from atd3_sumo.sumo.runner import SSM_ENGINES, RunConfig, SSMConfig, run_scenario
-from atd3_sumo.sumo.scenario import load_scenario
+from atd3_sumo.sumo.run.runner import SSM_ENGINES, RunConfig, SSMConfig, run_scenario
+from atd3_sumo.sumo.scenario.description import load_scenario
 
 
 def compare(scenario: str, duration_s: float, seed: int) -> dict:

@@ -29,19 +29,18 @@ from sumo_speed import (  # the sibling script (benchmarks/ is on sys.path)
     measure_run,
 )
 
+CONTROLLER = "atd3_sumo.sumo.control.controller:LearnedDriverController"
 PHASES = {
     "SUMO's step (FCD, SSM)": ("libsumo", "simulationStep"),
-    "controller: observe": ("atd3_sumo.sumo.controller:LearnedDriverController", "_observe"),
-    "controller: decide (inference included)": (
-        "atd3_sumo.sumo.controller:LearnedDriverController", "_decide"),
+    "controller: observe": (CONTROLLER, "_observe"),
+    "controller: decide (inference included)": (CONTROLLER, "_decide"),
     "  of which inference (Policy.act)": ("atd3_sumo.policy_file:Policy", "act"),
-    "controller: readiness": ("atd3_sumo.sumo.controller:LearnedDriverController",
-                              "_readiness"),
-    "controller: command": ("atd3_sumo.sumo.controller:LearnedDriverController", "_command"),
-    "controller: record": ("atd3_sumo.sumo.controller:LearnedDriverController", "_record"),
-    "run tally": ("atd3_sumo.sumo.run_tally:RunTally", "add"),
-    "trace writer": ("atd3_sumo.sumo.traces:TraceWriter", "append"),
-    "FCD conversion": ("atd3_sumo.sumo.tables:CsvToParquet", "pump"),
+    "controller: readiness": (CONTROLLER, "_readiness"),
+    "controller: command": (CONTROLLER, "_command"),
+    "controller: record": (CONTROLLER, "_record"),
+    "run tally": ("atd3_sumo.sumo.control.run_tally:RunTally", "add"),
+    "trace writer": ("atd3_sumo.sumo.outputs.traces:TraceWriter", "append"),
+    "FCD conversion": ("atd3_sumo.sumo.outputs.tables:CsvToParquet", "pump"),
 }
 
 
@@ -78,8 +77,8 @@ def getter_cost_us(n: int) -> dict:
     libsumo's wrapper and unwrapped."""
     import libsumo
 
-    from atd3_sumo.sumo.geometry import Corridor
-    from atd3_sumo.sumo.scenario import write_demand
+    from atd3_sumo.sumo.scenario.description import write_demand
+    from atd3_sumo.sumo.scenario.geometry import Corridor
 
     with tempfile.TemporaryDirectory() as tmp:
         scenario = build_ring(n, Path(tmp) / "net")

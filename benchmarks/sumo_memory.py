@@ -14,7 +14,7 @@ the memory. ``--sumo-option NAME VALUE`` then changes one of its options (e.g.
     .venv/bin/python benchmarks/sumo_memory.py --hours 1 --demand-scale 1
 
 (the last: `atd3-sumo run highway --duration 3600` with default options, the shipped highway
-at its own demand, conflicts by the meter of :mod:`atd3_sumo.sumo.following_conflicts`;
+at its own demand, conflicts by the meter of :mod:`atd3_sumo.sumo.outputs.following_conflicts`;
 ``--ssm-engine sumo`` measures SUMO's SSM device instead)
     .venv/bin/python benchmarks/sumo_memory.py --plain-sumo [--sumo-option NAME VALUE ...]
 
@@ -33,8 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from atd3_sumo.sumo.runner import SSM_ENGINES, SSMConfig
-from atd3_sumo.sumo.scenario import NETWORKS_DIR
+from atd3_sumo.sumo.run.runner import SSM_ENGINES, SSMConfig
+from atd3_sumo.sumo.scenario.description import NETWORKS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,9 +56,9 @@ def plain_sumo_command(scenario_dir: Path, out: Path, duration_s: float,
     """The runner's SUMO command line for a default run of the scenario (share, seed 0,
     outputs into ``out``), for the sumo binary itself, with ``options`` replaced."""
     from atd3_sumo.sumo.binaries import sumo_binary
-    from atd3_sumo.sumo.geometry import Corridor
-    from atd3_sumo.sumo.runner import RunConfig, sumo_command
-    from atd3_sumo.sumo.scenario import load_scenario, write_demand
+    from atd3_sumo.sumo.run.runner import RunConfig, sumo_command
+    from atd3_sumo.sumo.scenario.description import load_scenario, write_demand
+    from atd3_sumo.sumo.scenario.geometry import Corridor
 
     scenario = load_scenario(scenario_dir)
     out.mkdir(parents=True)
@@ -144,7 +144,7 @@ def main() -> None:
         if proc.returncode not in (0, 130, -signal.SIGINT):  # 130: stopped by --stop-after
             raise SystemExit(f"run failed ({proc.returncode}): {stderr[-2000:]}")
         if args.plain_sumo:
-            from atd3_sumo.sumo.runner import FCD_CSV
+            from atd3_sumo.sumo.run.runner import FCD_CSV
 
             run = {"simulated_s": last_fcd_time_s(out / FCD_CSV),
                    "interrupted": proc.returncode != 0, "command": cmd}

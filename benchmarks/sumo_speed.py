@@ -54,7 +54,7 @@ SPACING_M = 20.0
 
 def build_ring(n: int, folder: Path):
     """A single-lane ring of n * SPACING_M metres holding n vehicles at t = 0."""
-    from atd3_sumo.sumo.scenario import load_scenario
+    from atd3_sumo.sumo.scenario.description import load_scenario
 
     folder.mkdir(parents=True, exist_ok=True)
     r = n * SPACING_M / (2 * math.pi)
@@ -91,8 +91,8 @@ def _peak_rss_mb(who=resource.RUSAGE_SELF) -> float:
 def measure_run(n: int, share: float, duration_s: float, tmp: str, policy_path: str) -> dict:
     """One runner run (in a fresh process): µs per row, inserted vehicles, peak RSS."""
     from atd3_sumo.policy_file import load_policy
-    from atd3_sumo.sumo.controller import ControllerConfig
-    from atd3_sumo.sumo.runner import RunConfig, run_scenario
+    from atd3_sumo.sumo.control.controller import ControllerConfig
+    from atd3_sumo.sumo.run.runner import RunConfig, run_scenario
 
     scenario = build_ring(n, Path(tmp) / f"net{n}")
     out = Path(tmp) / f"run{n}_{share}"
@@ -111,9 +111,9 @@ def measure_run(n: int, share: float, duration_s: float, tmp: str, policy_path: 
 
 def measure_sumo(n: int, duration_s: float, tmp: str) -> dict:
     """The plain sumo binary with the runner's command line (same outputs)."""
-    from atd3_sumo.sumo.geometry import Corridor
-    from atd3_sumo.sumo.runner import RunConfig, sumo_command
-    from atd3_sumo.sumo.scenario import write_demand
+    from atd3_sumo.sumo.run.runner import RunConfig, sumo_command
+    from atd3_sumo.sumo.scenario.description import write_demand
+    from atd3_sumo.sumo.scenario.geometry import Corridor
 
     scenario = build_ring(n, Path(tmp) / f"net{n}")
     staging = Path(tmp) / f"sumo{n}"
@@ -180,17 +180,21 @@ def measure_flow_kernel(n: int, duration_s: float, tmp: str, policy_path: str) -
     from atd3_sumo.evaluation.attention import attention_entropy
     from atd3_sumo.observation import N_FEATURES, make_observation
     from atd3_sumo.policy_file import load_policy
-    from atd3_sumo.sumo.controller import LEARNED_SPEED_MODE, SUMO_SPEED_MODE, ControllerConfig
-    from atd3_sumo.sumo.fcd import fcd_rows, fcd_schema
-    from atd3_sumo.sumo.geometry import Corridor
-    from atd3_sumo.sumo.learned_drivers import LEARNED_VEHICLE_COLUMNS
-    from atd3_sumo.sumo.runner import DT_S, FCD_CSV, RunConfig, sumo_command
-    from atd3_sumo.sumo.safety_events import COLLISION_COLUMNS, collision_record
-    from atd3_sumo.sumo.scenario import write_demand
-    from atd3_sumo.sumo.ssm import read_ssm_conflicts
-    from atd3_sumo.sumo.tables import CsvToParquet
-    from atd3_sumo.sumo.traces import TraceWriter
-    from atd3_sumo.sumo.zones import in_zone
+    from atd3_sumo.sumo.control.controller import (
+        LEARNED_SPEED_MODE,
+        SUMO_SPEED_MODE,
+        ControllerConfig,
+    )
+    from atd3_sumo.sumo.control.learned_drivers import LEARNED_VEHICLE_COLUMNS
+    from atd3_sumo.sumo.outputs.fcd import fcd_rows, fcd_schema
+    from atd3_sumo.sumo.outputs.safety_events import COLLISION_COLUMNS, collision_record
+    from atd3_sumo.sumo.outputs.ssm import read_ssm_conflicts
+    from atd3_sumo.sumo.outputs.tables import CsvToParquet
+    from atd3_sumo.sumo.outputs.traces import TraceWriter
+    from atd3_sumo.sumo.run.runner import DT_S, FCD_CSV, RunConfig, sumo_command
+    from atd3_sumo.sumo.scenario.description import write_demand
+    from atd3_sumo.sumo.scenario.geometry import Corridor
+    from atd3_sumo.sumo.scenario.zones import in_zone
 
     torch.set_num_threads(1)
     policy = load_policy(policy_path)

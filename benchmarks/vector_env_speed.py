@@ -1,6 +1,6 @@
 """Steps per second of the replay VectorEnv against gymnasium's SyncVectorEnv of single envs.
 
-Both step the same episodes with the same draws (tests/test_gym_envs.py checks they agree
+Both step the same episodes with the same draws (tests/envs/test_gym_envs.py checks they agree
 step for step); the VectorEnv does it in one numpy update per step. Timings are noisy on a
 shared machine: the two are interleaved, repeated, and compared by the ratio of their best.
 

@@ -17,7 +17,7 @@ import pandas as pd
 from atd3_sumo.cli.sumo_cmd import SHIPPED_POLICY
 from atd3_sumo.studies.ray_runs import ParallelConfig
 from atd3_sumo.studies.zone_placement import StudyConfig, placement_study
-from atd3_sumo.sumo.scenario_files import ScenarioFiles
+from atd3_sumo.sumo.scenario.scenario_files import ScenarioFiles
 
 
 def main() -> None:

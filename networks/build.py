@@ -43,9 +43,9 @@ def write_plain_sumo(folder: Path) -> None:
     shipped scenarios with, and an overlay (.overlay.json) of its zones, ads and hotspot.
     `atd3-sumo run NAME.sumocfg --learned-vtype learned --overlay NAME.overlay.json` then
     gives the same traces as `atd3-sumo run NAME` with the same seed."""
-    from atd3_sumo.sumo.geometry import Corridor
-    from atd3_sumo.sumo.overlay import overlay_of
-    from atd3_sumo.sumo.scenario import load_scenario, write_demand
+    from atd3_sumo.sumo.scenario.description import load_scenario, write_demand
+    from atd3_sumo.sumo.scenario.geometry import Corridor
+    from atd3_sumo.sumo.scenario.overlay import overlay_of
 
     name = folder.name
     scenario = load_scenario(folder)

@@ -5,7 +5,7 @@ processes, one CPU each) and yields the head's address for ``ParallelConfig(addr
 on leaving, it stops both nodes and every process they started. E.g. to check that a whole
 zone study gives on a cluster what it gives locally::
 
-    from ray_cluster import two_node_cluster
+    from tests.ray_cluster import two_node_cluster
 
     def test_a_study_on_a_cluster(tmp_path):
         local = placement_study(..., tmp_path / "local", cfg, ParallelConfig(workers=2))
@@ -41,10 +41,13 @@ RAY = Path(sys.executable).with_name("ray")
 TESTS = Path(__file__).resolve().parent
 
 WORKER_ENV = {"env_vars": {"PYTHONPATH": os.pathsep.join(
-    p for p in (str(TESTS), os.environ.get("PYTHONPATH")) if p)}}
-"""A runtime_env that lets Ray workers import the modules of tests/: a task function is
-pickled by reference to its module, and Ray puts only the driver's cwd (and script's
-folder) on the workers' path, not the tests/ that pytest puts on the driver's."""
+    p for p in (str(TESTS.parent), *sorted(str(d) for d in TESTS.iterdir() if d.is_dir()
+                                           and d.name != "__pycache__"),
+                os.environ.get("PYTHONPATH")) if p)}}
+"""A runtime_env that lets Ray workers import the modules of tests/ and its folders: a task
+function is pickled by reference to its module, and Ray puts only the driver's cwd (and
+script's folder) on the workers' path, not the folders that pytest puts on the driver's
+(the repository root too, for ``tests.ray_cluster``)."""
 
 START_S = 120.0
 """How long the nodes may take to come up (a loaded two-core machine is slow)."""

@@ -226,7 +226,7 @@ def _sumo_drivers(tmp_path, policy, drivers="population", seed=3):
     (learned_vehicles, the z each vehicle was registered with, the summary)."""
     from sumo_roads import CAR, build_road, start_sumo
 
-    from atd3_sumo.sumo.learned_drivers import LearnedDrivers
+    from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 
     tmp_path.mkdir(parents=True, exist_ok=True)
     net = build_road(tmp_path, '<node id="a" x="0" y="0"/><node id="b" x="2000" y="0"/>',
@@ -284,7 +284,7 @@ def test_each_learned_vehicle_drives_as_a_drawn_or_pinned_driver(tmp_path):
 
 @pytest.mark.sumo
 def test_a_pinned_driver_needs_a_driver_conditioned_policy(tmp_path):
-    from atd3_sumo.sumo.sumocfg import SumoConfigError
+    from atd3_sumo.sumo.scenario.sumocfg import SumoConfigError
 
     spec = ActorSpec(hidden_size=4)
     shared = Policy(build_actor(spec), spec, ObsNormalizer.identity())

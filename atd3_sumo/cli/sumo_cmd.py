@@ -11,8 +11,8 @@ from pathlib import Path
 from atd3_sumo.cli import options
 from atd3_sumo.driver_population import DRIVER_MODES
 from atd3_sumo.shipped import POLICY_PATH as SHIPPED_POLICY
-from atd3_sumo.sumo.controller import ENVELOPE_MODES
-from atd3_sumo.sumo.runner import SSM_ENGINES, SSMConfig
+from atd3_sumo.sumo.control.controller import ENVELOPE_MODES
+from atd3_sumo.sumo.run.runner import SSM_ENGINES, SSMConfig
 
 DEMO_SCENARIO = "highway"
 
@@ -71,8 +71,8 @@ def _drivers_option(p: argparse.ArgumentParser) -> None:
 
 
 def _run_config(args):
-    from atd3_sumo.sumo.controller import ControllerConfig
-    from atd3_sumo.sumo.runner import RunConfig
+    from atd3_sumo.sumo.control.controller import ControllerConfig
+    from atd3_sumo.sumo.run.runner import RunConfig
 
     ssm = None if args.no_ssm else SSMConfig(engine=args.ssm_engine, range_m=args.ssm_range)
     return RunConfig(seed=args.seed, share=args.share, duration_s=args.duration, csv=args.csv,
@@ -90,9 +90,9 @@ def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = No
             demand_scale: float = 1.0, gui: bool = False) -> dict:
     """Run a shipped-style scenario (a replay scenario with its recorded leader), its flows
     scaled by ``demand_scale``, and return its summary."""
-    from atd3_sumo.sumo.replay import ReplayHook, load_replay_episode
-    from atd3_sumo.sumo.runner import run_scenario
-    from atd3_sumo.sumo.scenario import load_scenario
+    from atd3_sumo.sumo.run.replay import ReplayHook, load_replay_episode
+    from atd3_sumo.sumo.run.runner import run_scenario
+    from atd3_sumo.sumo.scenario.description import load_scenario
 
     scenario = replace(load_scenario(scenario_name), demand_scale=demand_scale)
     hook = None
@@ -117,8 +117,8 @@ def _print(summary: dict, out: Path) -> int:
 
 
 def cmd_run(args) -> int:
-    from atd3_sumo.sumo.runner import run_sumocfg
-    from atd3_sumo.sumo.sumocfg import is_sumo_config
+    from atd3_sumo.sumo.run.runner import run_sumocfg
+    from atd3_sumo.sumo.scenario.sumocfg import is_sumo_config
 
     cfg = _run_config(args)
     if is_sumo_config(args.scenario):
@@ -142,8 +142,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from atd3_sumo.sumo.controller import ControllerConfig
-    from atd3_sumo.sumo.runner import RunConfig
+    from atd3_sumo.sumo.control.controller import ControllerConfig
+    from atd3_sumo.sumo.run.runner import RunConfig
 
     cfg = RunConfig(seed=args.seed, controller=ControllerConfig(envelope=args.envelope),
                     drivers=args.drivers)
@@ -161,7 +161,7 @@ def _positive(text: str) -> float:
 def cmd_zones(args) -> int:
     from atd3_sumo.studies.ray_runs import ParallelConfig
     from atd3_sumo.studies.zone_placement import StudyConfig, placement_study
-    from atd3_sumo.sumo.scenario_files import ScenarioFiles
+    from atd3_sumo.sumo.scenario.scenario_files import ScenarioFiles
 
     defaults = StudyConfig()
     cfg = StudyConfig(offsets_s=tuple(args.offsets), seeds=tuple(range(args.seeds)),

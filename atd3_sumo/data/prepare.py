@@ -24,9 +24,9 @@ import pandas as pd
 from tqdm import tqdm
 
 from atd3_sumo.data.config import LoadConfig, PrepareConfig
-from atd3_sumo.data.discover import LOADERS, MANIFEST, SourceFile, discover
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.data.episodes import SPLITS, cut_episodes, split_by_driver
+from atd3_sumo.data.formats.discover import LOADERS, MANIFEST, SourceFile, discover
 from atd3_sumo.data.paths import default_cache_dir, default_source_dir
 from atd3_sumo.data.table import PAIR_COLUMNS, DataValidationError, IngestReport
 

@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.data.config import LoadConfig
-from atd3_sumo.data.discover import discover
 from atd3_sumo.data.episode_set import STEP_ARRAYS, EpisodeSet
+from atd3_sumo.data.formats.discover import discover
 from atd3_sumo.data.paths import default_cache_dir
 from atd3_sumo.data.table import IngestReport
 from atd3_sumo.units import DT_S

@@ -121,7 +121,7 @@ def attention_findings(table: pd.DataFrame, regimes: RegimeConfig = RegimeConfig
 
 def plot_attention(table: pd.DataFrame, findings: dict, out_dir: Path) -> list[Path]:
     """Two PNGs: mean β by position, and concentration by regime."""
-    from atd3_sumo.evaluation.figures import new_figure, save_png
+    from atd3_sumo.figures import new_figure, save_png
 
     out_dir = Path(out_dir)
     history = findings["history_steps"]

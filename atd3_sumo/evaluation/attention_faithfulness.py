@@ -153,7 +153,7 @@ def faithfulness_findings(table: pd.DataFrame, cfg: FaithfulnessConfig = Faithfu
 def plot_faithfulness(findings: dict, table: pd.DataFrame, path):
     """Mean β against the mean share of each sensitivity by position, and the distribution
     of the per-decision rank correlations."""
-    from atd3_sumo.evaluation.figures import new_figure, save_png
+    from atd3_sumo.figures import new_figure, save_png
 
     t = findings["history_steps"]
     fig, (ax, bx) = new_figure(1, 2, figsize=(10, 3.8))

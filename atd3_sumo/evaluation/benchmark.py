@@ -59,7 +59,7 @@ from atd3_sumo.evaluation.driver_protocols import (
     protocol_table,
     run_protocol,
 )
-from atd3_sumo.evaluation.figures import plot_attention_over_time, plot_speed_traces
+from atd3_sumo.figures import plot_attention_over_time, plot_speed_traces
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams
 from atd3_sumo.policy_file import load_policy

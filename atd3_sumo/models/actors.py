@@ -143,7 +143,7 @@ class MLPActor(nn.Module):
 class AffineMLPActor(MLPActor):
     """The MLP with :func:`affine_accel` output: the actor of Stable-Baselines3's TD3 with one
     hidden layer (``net_arch=[hidden]``), so its weights drive a project policy exactly
-    (see :mod:`atd3_sumo.sb3_policy`)."""
+    (see :mod:`atd3_sumo.models.sb3_policy`)."""
 
     squash = staticmethod(affine_accel)
 

@@ -5,11 +5,11 @@ Pure functions over small tables in SI units, so that each can be checked by han
 - ``fcd``: one row per vehicle per step: time_s, vehicle, type, speed_mps, chainage_m
   (NaN off the main line); :func:`fcd_frame` makes it from SUMO's ``fcd.parquet``;
 - ``conflicts``: SSM conflicts already de-duplicated (one per vehicle pair and episode,
-  :func:`atd3_sumo.sumo.ssm.read_ssm_conflicts`): begin_s, min_ttc_s, max_drac_mps2,
+  :func:`atd3_sumo.sumo.outputs.ssm.read_ssm_conflicts`): begin_s, min_ttc_s, max_drac_mps2,
   pet_s (NaN where SUMO gave no value);
 - ``collisions``: time_s, collider, victim (``collisions.csv``);
 - ``trace``: the learned drivers' ``traces.parquet``;
-- SUMO's own measurements (:mod:`atd3_sumo.sumo.measurement_outputs`): ``e1`` (vehicles
+- SUMO's own measurements (:mod:`atd3_sumo.sumo.outputs.measurement_outputs`): ``e1`` (vehicles
   past the hotspot's end), ``e3`` (travel time and time loss over the section), ``edges``
   (distance driven per edge over the window), ``trips`` (tripinfo) and ``occupancy``
   (summary output: vehicles running and waiting).
@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from atd3_sumo.sumo.ssm import SSAM_PET_S, SSAM_TTC_S
-from atd3_sumo.sumo.traces import HANDOVER_REASONS, attention_at
+from atd3_sumo.sumo.outputs.ssm import SSAM_PET_S, SSAM_TTC_S
+from atd3_sumo.sumo.outputs.traces import HANDOVER_REASONS, attention_at
 
 HARD_BRAKING_MPS2 = -3.0
 """A deceleration stronger than this is hard braking, m/s²."""
@@ -291,7 +291,7 @@ def _nan(value) -> float:
 @dataclass(frozen=True)
 class SumoMeasurements:
     """SUMO's own measurement outputs of one run, as tables
-    (:mod:`atd3_sumo.sumo.measurement_outputs`)."""
+    (:mod:`atd3_sumo.sumo.outputs.measurement_outputs`)."""
 
     e1: pd.DataFrame
     """Induction loops at the hotspot's end."""

@@ -1,6 +1,6 @@
 """Deceleration-zone placement study: where should a zone end before a hotspot?
 
-The scenario is a SUMO configuration plus an overlay (:mod:`atd3_sumo.sumo.scenario_files`;
+The scenario is a SUMO configuration plus an overlay (:mod:`atd3_sumo.sumo.scenario.scenario_files`;
 a shipped name is its own pair): the overlay names the hotspot, the zone to move (its
 length and speed) and the corridor it moves along. The grid: placements (no zone, and the
 zone ending each offset of seconds of driving at its speed before the hotspot, the paper's
@@ -60,14 +60,13 @@ from atd3_sumo.studies.zone_measures import (
     fcd_frame,
     run_measures,
 )
-from atd3_sumo.sumo.geometry import Corridor, read_net
-from atd3_sumo.sumo.runner import RunConfig, SSMConfig, run_sumocfg
-from atd3_sumo.sumo.scenario import Scenario, ScenarioError
-from atd3_sumo.sumo.scenario_files import Bundle, ScenarioFiles
-from atd3_sumo.sumo.zones import PAPER_OFFSET_S, placed_zone
+from atd3_sumo.studies.zone_report import NO_ZONE, summarise, write_report
+from atd3_sumo.sumo.run.runner import RunConfig, SSMConfig, run_sumocfg
+from atd3_sumo.sumo.scenario.description import Scenario, ScenarioError
+from atd3_sumo.sumo.scenario.geometry import Corridor, read_net
+from atd3_sumo.sumo.scenario.scenario_files import Bundle, ScenarioFiles
+from atd3_sumo.sumo.scenario.zones import PAPER_OFFSET_S, placed_zone
 
-NO_ZONE = "no zone"
-"""Label of the reference placement."""
 STUDY_OFFSETS_S = (PAPER_OFFSET_S,)
 """Placements a study compares with no zone by default: zone end before the hotspot, s of
 driving. One placement, so that its seeds fit the default's time: on the shipped highway at
@@ -206,7 +205,7 @@ def grid(cfg: StudyConfig) -> list[RunSpec]:
 def placement_overlay(layout: Scenario, offset_s: float | None) -> dict:
     """The overlay of one placement: the layout's corridor, hotspot and ads, its zone moved
     to end ``offset_s`` of driving before the hotspot (None: no zone)."""
-    from atd3_sumo.sumo.overlay import overlay_of
+    from atd3_sumo.sumo.scenario.overlay import overlay_of
 
     zones = [] if offset_s is None else [placed_zone(layout, offset_s)]
     return overlay_of(replace(layout, zones=tuple(zones)), Corridor.of(layout))
@@ -291,7 +290,7 @@ def _sumo_console_to(path: Path, what: str):
     brakes hard, and so on) goes to ``path``; after it, one line on the worker's stderr,
     which Ray passes to the driver, says how many lines there were (Python's own errors
     reach the driver as the task's exception)."""
-    from atd3_sumo.sumo.runner import stderr_to
+    from atd3_sumo.sumo.run.runner import stderr_to
 
     try:
         with stderr_to(path):
@@ -330,9 +329,9 @@ def measure_run(bundle: Bundle, overlay: dict, state_gz_b64: str, run_cfg: RunCo
                 keep_dir: str | None, code: str, policy: Policy) -> dict:
     """One placement run from its warm-up's state and its measures (a Ray task; outputs go
     to ``keep_dir``, or to a temporary folder that is deleted)."""
-    from atd3_sumo.sumo import measurement_outputs as mo
-    from atd3_sumo.sumo.runner import state_time_s
-    from atd3_sumo.sumo.sumocfg import read_sumocfg
+    from atd3_sumo.sumo.outputs import measurement_outputs as mo
+    from atd3_sumo.sumo.run.runner import state_time_s
+    from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
 
     _check_code(code)
     with tempfile.TemporaryDirectory(prefix="atd3-zone-run-") as tmp:
@@ -420,8 +419,7 @@ def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: s
     state, then write placement.csv, occupancy.csv, summary.csv, summary.md and the plots
     into ``out_dir``."""
     from atd3_sumo.policy_file import load_policy
-    from atd3_sumo.studies.zone_report import summarise, write_report
-    from atd3_sumo.sumo.sumocfg import read_sumocfg
+    from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
 
     cfg = cfg or StudyConfig()
     parallel = parallel or ParallelConfig()

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from atd3_sumo.evaluation.figures import new_figure, save_png
+from atd3_sumo.figures import new_figure, save_png
 from atd3_sumo.paired_stats import (
     BETTER,
     Estimate,
@@ -31,9 +31,10 @@ from atd3_sumo.paired_stats import (
     verdict,
 )
 from atd3_sumo.studies.zone_measures import ConflictThresholds
-from atd3_sumo.studies.zone_placement import NO_ZONE
-from atd3_sumo.sumo.zones import PAPER_OFFSET_S
+from atd3_sumo.sumo.scenario.zones import PAPER_OFFSET_S
 
+NO_ZONE = "no zone"
+"""Label of the reference placement (the study's runs without a zone)."""
 HEADLINE = "any_conflicts_per_1e6_veh_km"
 """The measure the closing line ranks placements by."""
 
