@@ -20,3 +20,21 @@ def policy(policy_path):
     from atd3_sumo.policy_file import load_policy
 
     return load_policy(policy_path)
+
+
+@pytest.fixture
+def config_reads(monkeypatch):
+    """Every time this process has SUMO parse a configuration (``sumo -c CFG
+    --save-configuration``, :func:`atd3_sumo.sumo.scenario.sumocfg.read_sumocfg`): the
+    configuration files, in order."""
+    import subprocess
+
+    reads, real = [], subprocess.run
+
+    def run(args, *a, **k):
+        if "--save-configuration" in args:
+            reads.append(args[args.index("-c") + 1])
+        return real(args, *a, **k)
+
+    monkeypatch.setattr(subprocess, "run", run)
+    return reads

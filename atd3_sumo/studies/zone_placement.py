@@ -310,12 +310,12 @@ def warm_up(bundle: Bundle, overlay: dict, run_cfg: RunConfig, demand_scale: flo
     the run saw."""
     _check_code(code)
     with tempfile.TemporaryDirectory(prefix="atd3-warmup-") as tmp:
-        files = bundle.unpack(Path(tmp) / "scenario", overlay)
+        scenario = bundle.unpack(Path(tmp) / "scenario", overlay).read()
         state = Path(tmp) / "state.xml.gz"
         with _sumo_console_to(Path(tmp) / "console.log",
                               f"warm-up seed {run_cfg.seed}, share {run_cfg.share:g}"):
-            summary = run_sumocfg(files.config, policy, Path(tmp) / "run", run_cfg,
-                                  overlay=files.overlay, save_state=state,
+            summary = run_sumocfg(scenario, policy, Path(tmp) / "run", run_cfg,
+                                  save_state=state,
                                   sumo_args=["--scale", repr(demand_scale)])
         _complete(summary, "the warm-up")
         return {"complete": True, "state_gz_b64": base64.b64encode(state.read_bytes()).decode(),
@@ -331,17 +331,16 @@ def measure_run(bundle: Bundle, overlay: dict, state_gz_b64: str, run_cfg: RunCo
     to ``keep_dir``, or to a temporary folder that is deleted)."""
     from atd3_sumo.sumo.outputs import measurement_outputs as mo
     from atd3_sumo.sumo.run.runner import state_time_s
-    from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
 
     _check_code(code)
     with tempfile.TemporaryDirectory(prefix="atd3-zone-run-") as tmp:
-        files = bundle.unpack(Path(tmp) / "scenario", overlay)
+        scenario = bundle.unpack(Path(tmp) / "scenario", overlay).read()
         state = Path(tmp) / "state.xml.gz"
         state.write_bytes(base64.b64decode(state_gz_b64))
         out = Path(keep_dir) if keep_dir else Path(tmp) / "run"
         meas = Path(tmp) / "measurements"
         meas.mkdir()
-        layout = files.layout()
+        layout = scenario.layout
         corridor = Corridor.of(layout)
         begin = state_time_s(state)
         window = Window(begin + settle_s, begin + run_cfg.duration_s)
@@ -351,11 +350,11 @@ def measure_run(bundle: Bundle, overlay: dict, state_gz_b64: str, run_cfg: RunCo
                                      (window.start_s, window.end_s))
         hotspot_edges = mo.edge_selection(meas / "hotspot.sel.txt", corridor,
                                           sites.hotspot_start_m, sites.hotspot_end_m)
-        additional = [*read_sumocfg(files.config).files("additional-files"), detectors]
+        additional = [*scenario.config.files("additional-files"), detectors]
         with _sumo_console_to(meas / "console.log", f"run seed {run_cfg.seed}, share "
                               f"{run_cfg.share:g}"):
             summary = run_sumocfg(
-                files.config, policy, out, run_cfg, overlay=files.overlay, load_state=state,
+                scenario, policy, out, run_cfg, load_state=state,
                 sumo_args=["--scale", repr(demand_scale),
                            "--additional-files", ",".join(str(a) for a in additional),
                            "--fcd-output.filter-edges.input-file", str(hotspot_edges),
@@ -419,21 +418,20 @@ def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: s
     state, then write placement.csv, occupancy.csv, summary.csv, summary.md and the plots
     into ``out_dir``."""
     from atd3_sumo.policy_file import load_policy
-    from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
 
     cfg = cfg or StudyConfig()
     parallel = parallel or ParallelConfig()
     policy = load_policy(policy_path)
-    sumocfg = read_sumocfg(scenario.config)
-    sumocfg.check_step_length(policy.dt_s)
-    own = sorted(o for o in sumocfg.options if o in MEASURED_OUTPUTS
+    read = scenario.read()
+    read.config.check_step_length(policy.dt_s)
+    own = sorted(o for o in read.config.options if o in MEASURED_OUTPUTS
                  or o.startswith("device.ssm"))
     if own:
         raise ScenarioError(f"{scenario.config}: the study measures with its own {own}: "
                             "remove them from the configuration")
-    layout = scenario.layout()
+    layout = read.layout
     sites = study_sites(layout, cfg)  # also checks every placement fits the road
-    bundle = scenario.bundle()
+    bundle = read.bundle()
     out_dir = Path(out_dir).resolve()
     policy_digest, code = _sha256_file(Path(policy_path)), code_digest()
     scenario_digest = bundle.digest()

@@ -21,16 +21,21 @@ import pytest
 
 from atd3_sumo.cli import main
 from atd3_sumo.cli.sumo_cmd import SHIPPED_POLICY
+from atd3_sumo.policy_file import load_policy
 from atd3_sumo.studies.ray_runs import ParallelConfig
 from atd3_sumo.studies.zone_placement import (
     NO_ZONE,
     StudyConfig,
+    code_digest,
     grid,
+    placement_overlay,
     placement_study,
     study_sites,
+    warm_up,
 )
 from atd3_sumo.sumo.binaries import sumo_binary
 from atd3_sumo.sumo.outputs.measurement_outputs import read_summary, read_tripinfo
+from atd3_sumo.sumo.run.runner import RunConfig
 from atd3_sumo.sumo.scenario.scenario_files import ScenarioFiles
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -134,7 +139,7 @@ def test_grid_and_config_checks(merge):
         with pytest.raises(ValueError):
             StudyConfig(**bad)
     with pytest.raises(ValueError, match="section"):
-        study_sites(merge.layout(), StudyConfig(offsets_s=(2.0,), section_upstream_m=100.0))
+        study_sites(merge.read().layout, StudyConfig(offsets_s=(2.0,), section_upstream_m=100.0))
 
 
 @pytest.mark.sumo
@@ -213,6 +218,25 @@ def test_measures_by_hand(kept):
     occupancy = pd.read_csv(kept.out_dir / "occupancy.csv")
     assert set(occupancy["placement"]) == {NO_ZONE, "0.3 s"}
     assert occupancy["time_s"].min() == pytest.approx(SMALL.warmup_s)
+
+
+@pytest.mark.sumo
+def test_a_study_and_each_of_its_runs_read_the_configuration_once(merge, kept,
+                                                                    config_reads):
+    """The study's set-up reads the user's configuration once (every run of this one is
+    cached: nothing else runs), and so does a run on a worker, from the files it receives;
+    each placement's zone is derived from that reading, not read again."""
+    again = _study(merge, kept.out_dir, replace(SMALL, keep_outputs=True))
+    assert again.executed == 0
+    assert [Path(c) for c in config_reads] == [merge.config]
+    config_reads.clear()
+    read = merge.read()
+    overlay = placement_overlay(read.layout, 0.3)
+    bundle = read.bundle()
+    summary = warm_up(bundle, overlay, RunConfig(seed=0, share=0.2, duration_s=5.0,
+                                                 progress=False, ssm=None),
+                      1.0, code_digest(), load_policy(SHIPPED_POLICY))
+    assert summary["complete"] and len(config_reads) == 2  # merge.read() above, the run's
 
 
 @pytest.mark.sumo
@@ -300,7 +324,7 @@ def test_cli_rejects_bad_study_input(merge, tmp_path, capsys):
 def test_a_study_whose_every_run_failed_still_reports_them(merge, tmp_path):
     from atd3_sumo.studies.zone_report import summarise, write_report
 
-    layout = merge.layout()
+    layout = merge.read().layout
     runs = pd.DataFrame([{"placement": s.placement, "offset_s": s.offset_s,
                           "demand_scale": s.demand_scale, "share": s.share, "seed": s.seed,
                           "status": "failed", "error": "RuntimeError: no SUMO", "key": str(k)}
@@ -317,7 +341,7 @@ def test_shipped_scenario_is_a_config_plus_overlay():
     shipped = ScenarioFiles.resolve("highway")
     assert shipped.config.name == "highway.sumocfg"
     assert shipped.overlay.name == "highway.overlay.json"
-    bundle = shipped.bundle()
+    bundle = shipped.read().bundle()
     assert {rel for rel, _ in bundle.files} == {"highway.sumocfg", "highway.net.xml",
                                                 "highway.rou.xml"}
     assert bundle.overlay["hotspot"]["kind"] == "merge"
@@ -326,16 +350,16 @@ def test_shipped_scenario_is_a_config_plus_overlay():
 def test_a_bundle_runs_elsewhere(merge, tmp_path):
     """The files a worker receives keep their layout: the configuration's relative names
     resolve in the new folder."""
-    bundle = merge.bundle()
+    bundle = merge.read().bundle()
     assert {rel for rel, _ in bundle.files} == {"merge.cfg", "net/merge.net.xml",
                                                 "demand/merge.rou.xml"}
     assert bundle.output_folders == ("out",)  # made on unpacking: SUMO does not make it
     moved = bundle.unpack(tmp_path / "elsewhere")
     assert (tmp_path / "elsewhere" / "out").is_dir()
-    layout = moved.layout()
+    layout = moved.read().layout
     assert layout.net_path == (tmp_path / "elsewhere" / "net" / "merge.net.xml").resolve()
-    assert layout.hotspot == merge.layout().hotspot
-    assert moved.bundle().digest() == bundle.digest()
+    assert layout.hotspot == merge.read().layout.hotspot
+    assert moved.read().bundle().digest() == bundle.digest()
 
 
 @pytest.mark.sumo

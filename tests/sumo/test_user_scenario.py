@@ -361,11 +361,11 @@ def test_api_through_traci_gives_libsumos_traces(ramps, policy):
 
 
 @pytest.mark.sumo
-def test_lane_placed_ad_is_seen_from_its_lane_and_the_network_is_read_once(ramps, tmp_path,
-                                                                        monkeypatch):
+def test_lane_placed_ad_is_seen_from_its_lane_and_the_scenario_is_read_once(
+        ramps, tmp_path, monkeypatch, config_reads):
     import sumolib
 
-    from atd3_sumo.sumo.scenario.description import geometry
+    from atd3_sumo.sumo.scenario import geometry
 
     reads = []
     real = sumolib.net.readNet
@@ -378,6 +378,8 @@ def test_lane_placed_ad_is_seen_from_its_lane_and_the_network_is_read_once(ramps
     assert main(["run", str(ramps), "--learned-vtype", "car", "--overlay", str(overlay),
                  "--duration", "60", "--out", str(out), "--no-progress"]) == 0
     assert len(reads) == 1  # overlay, corridor and controller share one reading
+    # so do the run's checks, its layout and SUMO's launch: the configuration is parsed once
+    assert [Path(c) for c in config_reads] == [ramps.resolve()]
     trace = pd.read_parquet(out / "traces.parquet")
     stretch = trace[(trace["edge"] == "a_b") & trace["position_m"].between(50, 450)]
     assert set(stretch["lane"]) == {"a_b_0", "a_b_1"}

@@ -56,7 +56,7 @@ from atd3_sumo.sumo.outputs.safety_events import collision_record
 from atd3_sumo.sumo.outputs.traces import TraceWriter
 from atd3_sumo.sumo.scenario.description import Scenario
 from atd3_sumo.sumo.scenario.geometry import Corridor
-from atd3_sumo.sumo.scenario.overlay import apply_overlay, bare_scenario
+from atd3_sumo.sumo.scenario.overlay import apply_overlay, bare_scenario, read_overlay
 from atd3_sumo.sumo.scenario.selection import LearnedSelection
 from atd3_sumo.sumo.scenario.sumocfg import (
     POLICY_STEP_HINT,
@@ -123,7 +123,7 @@ class LearnedDrivers:
             scenario = bare_scenario(Path(net).stem, Path(net), math.inf,
                                      "the user's own SUMO configuration")
             if overlay is not None:
-                scenario = apply_overlay(scenario, overlay)
+                scenario = apply_overlay(scenario, read_overlay(overlay), f"overlay {overlay}")
         elif overlay is not None:
             raise ValueError("give an overlay or a scenario, not both")
         self.scenario = scenario

@@ -3,8 +3,9 @@ does not grow with the run (``atd3-sumo run --ssm-engine following``).
 
 SUMO's SSM device keeps the whole history of every encounter (every pair of vehicles
 within its range, every step) until the encounter ends; in a long congested run pairs stay
-close for minutes and that history is most of the run's memory (README, "Memory"). This
-meter keeps, per pair of vehicles related this step, only what a conflict record needs.
+close for minutes and that history is most of the run's memory (docs/sumo_speed.md,
+"Memory"). This meter keeps, per pair of vehicles related this step, only what a conflict
+record needs.
 
 Every step each vehicle on the road is read (speed, lane, leader) and paired with the
 vehicles it could run into, each pair a follower behind a leader with a bumper-to-bumper

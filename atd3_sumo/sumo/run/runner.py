@@ -33,7 +33,7 @@ import threading
 import time
 import warnings
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -47,6 +47,7 @@ from atd3_sumo.sumo.outputs.ssm import read_ssm_conflicts, ssm_summary
 from atd3_sumo.sumo.outputs.tables import CsvToParquet
 from atd3_sumo.sumo.scenario.description import LEARNED_TYPE, Scenario, write_demand
 from atd3_sumo.sumo.scenario.geometry import Corridor
+from atd3_sumo.sumo.scenario.scenario_files import ScenarioFiles, SumoScenario
 from atd3_sumo.sumo.scenario.sumocfg import RouteScan
 from atd3_sumo.torch_threads import one_torch_thread
 
@@ -260,14 +261,16 @@ class Launch:
     """Save SUMO's state (random number generators included) here after the last step."""
 
 
-def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
+def run_sumocfg(scenario: SumoScenario | str | Path, policy: Policy, out_dir: str | Path,
                 cfg: RunConfig | None = None, vtypes=(), overlay: str | Path | None = None,
                 gui: bool = False, *, load_state: str | Path | None = None,
                 save_state: str | Path | None = None, sumo_args=()) -> dict:
     """Run a user's own SUMO configuration as it is, with learned drivers chosen by
     ``vtypes``, ``cfg.share`` and the has.atd3.device parameter; zones, ads and a hotspot
-    from ``overlay``. The configuration's own outputs are written where it says; atd3-sumo's
-    (as for :func:`run_scenario`) into ``out_dir``. ``cfg.seed`` None keeps the
+    from the overlay. ``scenario``: the configuration read once
+    (:meth:`~atd3_sumo.sumo.scenario.scenario_files.ScenarioFiles.read`), or its path,
+    read here with ``overlay``. The configuration's own outputs are written where it says;
+    atd3-sumo's (as for :func:`run_scenario`) into ``out_dir``. ``cfg.seed`` None keeps the
     configuration's seed; ``cfg.duration_s`` sets the end (begin + duration).
 
     ``load_state``: start from a state SUMO saved (the run then begins at its time; the
@@ -278,28 +281,26 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
     draws, so the state loads to other draws than a fresh process's would: a warning
     says so, and the zone study saves each warm-up in a process of its own);
     ``sumo_args``: further SUMO options (outputs, detectors, ``--scale``)."""
-    from atd3_sumo.sumo.scenario.overlay import apply_overlay, bare_scenario
-    from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg, scan_routes
-
+    if not isinstance(scenario, SumoScenario):
+        scenario = ScenarioFiles(Path(scenario).resolve(), None if overlay is None
+                                 else Path(overlay)).read()
+    elif overlay is not None:
+        raise ValueError("give the overlay with the scenario's files, not beside a scenario "
+                         "already read")
     cfg = cfg or RunConfig()
-    sumocfg = read_sumocfg(config_path)
+    sumocfg, scan = scenario.config, scenario.routes
     sumocfg.check_step_length(policy.dt_s)
     vtypes = tuple(vtypes)
-    scan = scan_routes(sumocfg.files("route-files") + sumocfg.files("additional-files"))
     scan.check_selected(vtypes, str(sumocfg.path))
     if not vtypes and cfg.share is None and not (scan.device_ids or scan.device_vtypes):
         raise ValueError(f"{sumocfg.path}: no learned drivers chosen: pass --learned-vtype, "
                          "--share, or mark vTypes or vehicles with <param "
                          'key="has.atd3.device" value="true"/>')
-    net = sumocfg.files("net-file")[0]
     begin = sumocfg.begin_s if load_state is None else state_time_s(load_state)
     if load_state is not None and cfg.duration_s is None:
         raise ValueError("a run from a saved state needs a duration")
     end = sumocfg.end_s if cfg.duration_s is None else begin + cfg.duration_s
-    scenario = bare_scenario(sumocfg.path.stem, net, math.inf if end is None
-                             else end - begin, f"SUMO configuration {sumocfg.path}")
-    if overlay is not None:
-        scenario = apply_overlay(scenario, overlay)
+    layout = replace(scenario.layout, duration_s=math.inf if end is None else end - begin)
     taken = frozenset(sumocfg.options)
 
     def setup(staging: Path) -> Launch:
@@ -319,7 +320,7 @@ def run_sumocfg(config_path: str | Path, policy: Policy, out_dir: str | Path,
                       routes=scan, taken=taken, gui=gui, own_collisions=True,
                       save_state=None if save_state is None else Path(save_state).resolve())
 
-    return _run(setup, scenario, policy, out_dir, cfg, StepHook(),
+    return _run(setup, layout, policy, out_dir, cfg, StepHook(),
                 {"scenario": str(sumocfg.path)},
                 {"learned_share_requested": cfg.share,
                  "selection": {"vtypes": list(vtypes), "share": cfg.share,

@@ -51,9 +51,9 @@ def bare_scenario(name: str, net_path: Path, duration_s: float, description: str
                     duration_s=duration_s)
 
 
-def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
-    """``scenario`` with the overlay's corridor, zones, ad segments and hotspot; raises
-    ScenarioError naming the item whose edge, lane or position is off the network."""
+def read_overlay(path: str | Path) -> dict:
+    """An overlay file's JSON object, its keys checked; raises FileNotFoundError or
+    ScenarioError saying what is wrong."""
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"overlay {p} does not exist")
@@ -62,22 +62,29 @@ def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
     if unknown:
         raise ScenarioError(f"overlay {p}: unknown keys {sorted(unknown)} (known: "
                             f"{list(OVERLAY_KEYS)})")
+    return raw
+
+
+def apply_overlay(scenario: Scenario, raw: dict, where: str) -> Scenario:
+    """``scenario`` with an overlay's corridor, zones, ad segments and hotspot (``raw``: the
+    overlay's JSON object, :func:`read_overlay`; ``where`` names it in errors); raises
+    ScenarioError naming the item whose edge, lane or position is off the network."""
     net = read_net(scenario.net_path)
     # (key, where, item, edge): every item named once, its edge found once
-    items = [(key, f"overlay {p}: {key}[{k}]", item)
+    items = [(key, f"{where}: {key}[{k}]", item)
              for key in ("zones", "ad_segments")
-             for k, item in enumerate(_list(raw.get(key, []), f"overlay {p}: {key}"))]
+             for k, item in enumerate(_list(raw.get(key, []), f"{where}: {key}"))]
     if raw.get("hotspot") is not None:
-        items.append(("hotspot", f"overlay {p}: hotspot", raw["hotspot"]))
+        items.append(("hotspot", f"{where}: hotspot", raw["hotspot"]))
     items = [(key, w, item, _edge_of(item, net, w)) for key, w, item in items]
     corridor_edges = raw.get("corridor")
     if corridor_edges is None:
         found = sorted({edge for *_, edge in items})
         if len(found) > 1:
-            raise ScenarioError(f"overlay {p}: its items lie on edges {found}: list them in "
+            raise ScenarioError(f"{where}: its items lie on edges {found}: list them in "
                                 "driving order as 'corridor'")
         corridor_edges = found
-    corridor_edges = tuple(_list(corridor_edges, f"overlay {p}: corridor"))
+    corridor_edges = tuple(_list(corridor_edges, f"{where}: corridor"))
     laid = replace(scenario, mainline=corridor_edges)
     corridor = Corridor.of(laid)
     placed = {"zones": [], "ad_segments": [], "hotspot": None}
@@ -99,7 +106,7 @@ def apply_overlay(scenario: Scenario, path: str | Path) -> Scenario:
             placed[key].append(entry)
     laid = replace(laid, zones=tuple(placed["zones"]), ad_segments=tuple(placed["ad_segments"]),
                    hotspot=placed["hotspot"])
-    check_layout_items(laid, f"overlay {p}")
+    check_layout_items(laid, where)
     check_chainages(laid, corridor.total_m)
     return laid
 

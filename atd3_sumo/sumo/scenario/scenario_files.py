@@ -7,7 +7,9 @@ segments, placed by edge or lane and position). A shipped scenario is the same p
 ``networks/NAME/NAME.sumocfg`` and ``NAME.overlay.json`` (written from its ``scenario.json``
 by ``networks/build.py``), so a shipped name and a user's files take one code path.
 
-:meth:`ScenarioFiles.bundle` packs the configuration and every input file it names into
+The files are read once (:meth:`ScenarioFiles.read`) into a :class:`SumoScenario`, the one
+value that a run (:func:`atd3_sumo.sumo.run.runner.run_sumocfg`) and a zone study take.
+:meth:`SumoScenario.bundle` packs the configuration and every input file it names into
 bytes (:class:`Bundle`), so that a worker on another machine (a Ray cluster) runs it
 without the same checkout or paths: :meth:`Bundle.unpack` writes the files into a folder
 with their layout relative to each other, and the configuration's relative file names
@@ -23,7 +25,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from atd3_sumo.shipped import NETWORKS_DIR
-from atd3_sumo.sumo.scenario.description import Scenario, ScenarioError, read_json_object
+from atd3_sumo.sumo.scenario.description import Scenario, ScenarioError
+from atd3_sumo.sumo.scenario.overlay import apply_overlay, bare_scenario, read_overlay
+from atd3_sumo.sumo.scenario.sumocfg import (
+    RouteScan,
+    SumoConfig,
+    is_sumo_config,
+    read_sumocfg,
+    scan_routes,
+)
 
 INPUT_OPTIONS = ("net-file", "route-files", "additional-files")
 """The configuration's options naming the files a run reads."""
@@ -44,8 +54,6 @@ class ScenarioFiles:
         """A shipped scenario's name (its configuration and overlay), or a configuration
         with the overlay given; raises ScenarioError or FileNotFoundError saying what is
         missing."""
-        from atd3_sumo.sumo.scenario.sumocfg import is_sumo_config
-
         p = Path(name_or_config)
         if p.is_file():
             if not is_sumo_config(p):
@@ -74,38 +82,61 @@ class ScenarioFiles:
         """The configuration's file name without its suffix."""
         return self.config.stem
 
-    def layout(self) -> Scenario:
-        """The network with the overlay's corridor, zones, ads and hotspot (checked against
+    def read(self) -> SumoScenario:
+        """Read the configuration (through SUMO), its route and additional files, and the
+        overlay, once; the network's layout with the overlay laid over it (checked against
         the network)."""
-        from atd3_sumo.sumo.scenario.overlay import apply_overlay, bare_scenario
-        from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
+        config = read_sumocfg(self.config)
+        routes = scan_routes(config.files("route-files") + config.files("additional-files"))
+        overlay = None if self.overlay is None else read_overlay(self.overlay)
+        layout = bare_scenario(self.name, config.files("net-file")[0], float("inf"),
+                               f"SUMO configuration {self.config}")
+        if overlay is not None:
+            layout = apply_overlay(layout, overlay, f"overlay {self.overlay}")
+        return SumoScenario(self, config, routes, overlay, layout)
 
-        sumocfg = read_sumocfg(self.config)
-        scenario = bare_scenario(self.name, sumocfg.files("net-file")[0], float("inf"),
-                                 f"SUMO configuration {self.config}")
-        return scenario if self.overlay is None else apply_overlay(scenario, self.overlay)
+
+@dataclass(frozen=True)
+class SumoScenario:
+    """A scenario read once (:meth:`ScenarioFiles.read`): the one value a run and a study
+    take, so that nothing downstream reads the configuration, its route files, the overlay
+    or the network again."""
+
+    files: ScenarioFiles
+    """Where it was read from."""
+    config: SumoConfig
+    """The configuration's options, as SUMO read them."""
+    routes: RouteScan
+    """What its route and additional files define (vTypes, marked vehicles, car-following
+    settings)."""
+    overlay: dict | None
+    """The overlay's JSON object; None: no zones, ads or hotspot."""
+    layout: Scenario
+    """Its network with the overlay's corridor, zones, ads and hotspot (an unbounded
+    ``duration_s``: a run sets its own)."""
+
+    @property
+    def name(self) -> str:
+        """The configuration's file name without its suffix."""
+        return self.files.name
 
     def bundle(self) -> Bundle:
         """The configuration and every file it reads, as bytes, with their paths relative
         to the folder that holds them all."""
-        from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
-
-        sumocfg = read_sumocfg(self.config)
-        paths = [self.config, *(f for o in INPUT_OPTIONS for f in sumocfg.files(o))]
+        config = self.config
+        paths = [config.path, *(f for o in INPUT_OPTIONS for f in config.files(o))]
         for f in paths:
             if not f.is_file():
-                raise FileNotFoundError(f"{self.config}: it names {f}, which does not exist")
+                raise FileNotFoundError(f"{config.path}: it names {f}, which does not exist")
         root = Path(os.path.commonpath([str(f.parent) for f in paths]))
         files = tuple(sorted((f.relative_to(root).as_posix(), f.read_bytes())
                              for f in dict.fromkeys(paths)))
         # the folders the configuration's own outputs go to (SUMO does not make them)
-        outputs = {Path(f).parent for o, v in sumocfg.options.items() if o.endswith("-output")
+        outputs = {Path(f).parent for o, v in config.options.items() if o.endswith("-output")
                    for f in v.split(",") if f}
         folders = tuple(sorted(os.path.relpath(d, root) for d in outputs
                                if d.is_relative_to(root) and d != root))
-        overlay = None if self.overlay is None else read_json_object(
-            self.overlay, f"overlay {self.overlay}")
-        return Bundle(self.name, self.config.relative_to(root).as_posix(), files, overlay,
+        return Bundle(self.name, config.path.relative_to(root).as_posix(), files, self.overlay,
                       folders)
 
 
