@@ -10,7 +10,7 @@ steps). It bounds what training on other drivers can reach with the same model:
   trained on windows cut from every recorded row of the test drivers and selected on the
   test episodes (normaliser and envelope from the training split, as shipped).
 
-Compare with IDM-CMA and the shipped policy in the README's per-site table, and with
+Compare with IDM-CMA and the shipped policy in docs/fidelity.md's per-site table, and with
 IDM-oracle (one IDM per test driver), which removes what a shared model cannot.
 
     .venv/bin/python benchmarks/in_sample_ceiling.py [--updates 1200] [--hidden H] [--json FILE]

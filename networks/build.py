@@ -60,7 +60,7 @@ def write_plain_sumo(folder: Path) -> None:
 <!-- Plain-SUMO view of scenario {name} (default learned share). In sumo-gui alone the
      learned vehicles are driven by their vType's IDM. With the learned drivers, run it
      through atd3-sumo, choosing vType learned and the overlay {name}.overlay.json (the
-     README's "Your own SUMO scenario" gives the command). -->
+     README's "Your own network" gives the command). -->
 <configuration>
     <input>
         <net-file value="{name}.net.xml"/>
