@@ -66,6 +66,10 @@ class RolloutLoss:
     """Weight of the mean squared gap shortfall below ``barrier_gap_m``, 1/m²."""
 
 
+WEIGHTINGS = ("rows", "drivers")
+"""How :class:`ClosedLoopConfig` weighs the training drivers."""
+
+
 @dataclass(frozen=True)
 class ClosedLoopConfig:
     """The closed-loop training recipe of the shipped driver."""
@@ -105,6 +109,13 @@ class ClosedLoopConfig:
     driver_lr: float = 3e-2
     """Driver-conditioned actors: Adam step size of the drivers' vectors at the start (each
     driver is in few batches, so its vector moves faster than the shared weights)."""
+    weighting: str = "rows"
+    """How the training drivers weigh (:data:`WEIGHTINGS`): 'rows', every training window
+    alike, so a driver (and a source) weighs by its recorded rows and the kept update has the
+    lowest validation RMSPE pooled over steps; 'drivers', every training driver's windows
+    together weigh as one driver, and the kept update has the lowest mean of the validation
+    drivers' RMSPEs (sources that record few drivers for hours, as OpenACC's, then weigh by
+    their drivers, not their hours)."""
     seed: int = 0
     """Seeds weight initialisation and batch order: the same seed gives the same actor."""
 
@@ -120,6 +131,8 @@ class ClosedLoopConfig:
             raise ValueError("unknown_driver_share must be in [0, 1)")
         if self.driver_prior_weight < 0 or self.driver_lr <= 0:
             raise ValueError("driver_prior_weight must be >= 0 and driver_lr > 0")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
 
     @property
     def updates(self) -> int:
@@ -290,6 +303,25 @@ def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: Ep
         return _train(config, windows, train, validation, progress, out_dir, resume, stop)
 
 
+def _per_driver(driver_id: np.ndarray) -> torch.Tensor:
+    """Sampling weights of windows that give every driver the same total weight."""
+    _, owner, counts = np.unique(driver_id, return_inverse=True, return_counts=True)
+    return torch.from_numpy(1.0 / counts[owner])
+
+
+def _kept_record(history: list[dict], update: int) -> dict:
+    """Weighting by drivers: the kept update's pooled validation RMSPE (``val_rmspe``, as
+    with rows) and the mean over drivers it was chosen by."""
+    kept = next(r for r in history if r["update"] == update)
+    return {"val_rmspe": kept["val_rmspe"],
+            "val_rmspe_driver_mean": kept["val_rmspe_driver_mean"]}
+
+
+def _driver_mean(metrics) -> float:
+    """Mean of the validation drivers' RMSPEs."""
+    return float(np.mean(list(metrics.per_driver_rmspe.values())))
+
+
 def _train(config, windows, train, validation, progress, out_dir, resume,
            stop) -> ClosedLoopResult:
     start = time.perf_counter()
@@ -340,9 +372,14 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
         w = windows(T + steps)
         data = [torch.from_numpy(np.asarray(a, dtype=np.float32)) for a in w.motion]
         owner = None if drivers is None else drivers.index_of(w.driver_id)
+        weights = None if config.weighting == "rows" else _per_driver(w.driver_id)
         terms: list[dict] = []
         for _ in range(update - done, n_updates):
-            pick = torch.randint(len(data[0]), (config.batch_size,), generator=generator)
+            if weights is None:
+                pick = torch.randint(len(data[0]), (config.batch_size,), generator=generator)
+            else:
+                pick = torch.multinomial(weights, config.batch_size, replacement=True,
+                                         generator=generator)
             actor.train()
             z = None if drivers is None else drivers.batch(owner[pick], generator)
             loss, parts = rollout_loss(actor, normalizer, *(d[pick] for d in data), T,
@@ -367,9 +404,12 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                              for k in terms[0]},
                           "val_rmspe": metrics.rmspe, "val_collisions": metrics.collisions,
                           "elapsed_s": time.perf_counter() - start}
+                if config.weighting == "drivers":
+                    record["val_rmspe_driver_mean"] = _driver_mean(metrics)
                 history.append(record)
                 terms = []
-                key = (metrics.collisions, metrics.rmspe)
+                key = (metrics.collisions, metrics.rmspe if config.weighting == "rows"
+                       else record["val_rmspe_driver_mean"])
                 if key < best["key"]:
                     best = {"key": key, "state": copy.deepcopy(actor.state_dict()),
                             "update": update,
@@ -404,6 +444,7 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
         "best_update": best["update"],
         "val_rmspe": best["key"][1],
         "val_collisions": best["key"][0],
+        **({} if config.weighting == "rows" else _kept_record(history, best["update"])),
         "train_time_s": wall_s,
         "updates_done": update,
         "code_version": __version__,

@@ -125,3 +125,23 @@ def test_config_refuses_empty_phases_and_round_trips():
     assert ClosedLoopConfig.from_dict(TINY.to_dict()) == TINY
     with pytest.raises(ValueError, match="unknown"):
         ClosedLoopConfig.from_dict({"epochs": 3})
+
+
+def test_weighting_by_drivers_gives_each_driver_one_share_and_keeps_by_their_mean():
+    from atd3_sumo.training.closed_loop import _per_driver
+
+    weights = _per_driver(np.array(["a", "a", "a", "b", "c", "c"]))
+    for members in ([0, 1, 2], [3], [4, 5]):
+        assert weights[members].sum().item() == pytest.approx(1.0)
+    eps = synthetic_episodes(6, n_steps=110, seed=5, n_drivers=3)
+    cfg = replace(TINY, weighting="drivers", phases=((30, 6),))
+    result = train_closed_loop(cfg, episode_windows(eps, 10), eps, eps, progress=False)
+    h = result.history
+    assert all("val_rmspe_driver_mean" in r for r in h)
+    best = min(h, key=lambda r: (r["val_collisions"], r["val_rmspe_driver_mean"]))
+    md = result.policy.metadata
+    assert md["best_update"] == best["update"] and md["val_rmspe"] == best["val_rmspe"]
+    assert md["val_rmspe_driver_mean"] == best["val_rmspe_driver_mean"]
+    assert ClosedLoopConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="weighting"):
+        ClosedLoopConfig(weighting="hours")
