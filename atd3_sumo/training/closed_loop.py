@@ -66,8 +66,9 @@ class RolloutLoss:
     """Weight of the mean squared gap shortfall below ``barrier_gap_m``, 1/m²."""
 
 
-WEIGHTINGS = ("rows", "drivers")
-"""How :class:`ClosedLoopConfig` weighs the training drivers."""
+WEIGHTINGS = {"rows": 1.0, "sqrt": 0.5, "drivers": 0.0}
+"""How :class:`ClosedLoopConfig` weighs the training drivers: the power of a driver's
+number of windows that its windows weigh together."""
 
 
 @dataclass(frozen=True)
@@ -113,9 +114,9 @@ class ClosedLoopConfig:
     """How the training drivers weigh (:data:`WEIGHTINGS`): 'rows', every training window
     alike, so a driver (and a source) weighs by its recorded rows and the kept update has the
     lowest validation RMSPE pooled over steps; 'drivers', every training driver's windows
-    together weigh as one driver, and the kept update has the lowest mean of the validation
-    drivers' RMSPEs (sources that record few drivers for hours, as OpenACC's, then weigh by
-    their drivers, not their hours)."""
+    together weigh as one driver, 'sqrt' as the square root of their number (between the
+    two), and the kept update has the lowest mean of the validation drivers' RMSPEs (sources
+    that record few drivers for hours, as OpenACC's, then weigh less by their hours)."""
     seed: int = 0
     """Seeds weight initialisation and batch order: the same seed gives the same actor."""
 
@@ -132,7 +133,8 @@ class ClosedLoopConfig:
         if self.driver_prior_weight < 0 or self.driver_lr <= 0:
             raise ValueError("driver_prior_weight must be >= 0 and driver_lr > 0")
         if self.weighting not in WEIGHTINGS:
-            raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+            raise ValueError(f"weighting must be one of {list(WEIGHTINGS)}, got "
+                             f"{self.weighting!r}")
 
     @property
     def updates(self) -> int:
@@ -303,14 +305,15 @@ def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: Ep
         return _train(config, windows, train, validation, progress, out_dir, resume, stop)
 
 
-def _per_driver(driver_id: np.ndarray) -> torch.Tensor:
-    """Sampling weights of windows that give every driver the same total weight."""
+def _per_driver(driver_id: np.ndarray, power: float) -> torch.Tensor:
+    """Sampling weights of windows that give every driver the total weight n ** power, n
+    its number of windows."""
     _, owner, counts = np.unique(driver_id, return_inverse=True, return_counts=True)
-    return torch.from_numpy(1.0 / counts[owner])
+    return torch.from_numpy(counts[owner] ** (power - 1.0))
 
 
 def _kept_record(history: list[dict], update: int) -> dict:
-    """Weighting by drivers: the kept update's pooled validation RMSPE (``val_rmspe``, as
+    """Weighting other than by rows: the kept update's pooled validation RMSPE (``val_rmspe``, as
     with rows) and the mean over drivers it was chosen by."""
     kept = next(r for r in history if r["update"] == update)
     return {"val_rmspe": kept["val_rmspe"],
@@ -372,7 +375,8 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
         w = windows(T + steps)
         data = [torch.from_numpy(np.asarray(a, dtype=np.float32)) for a in w.motion]
         owner = None if drivers is None else drivers.index_of(w.driver_id)
-        weights = None if config.weighting == "rows" else _per_driver(w.driver_id)
+        weights = None if config.weighting == "rows" else _per_driver(
+            w.driver_id, WEIGHTINGS[config.weighting])
         terms: list[dict] = []
         for _ in range(update - done, n_updates):
             if weights is None:
@@ -404,7 +408,7 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                              for k in terms[0]},
                           "val_rmspe": metrics.rmspe, "val_collisions": metrics.collisions,
                           "elapsed_s": time.perf_counter() - start}
-                if config.weighting == "drivers":
+                if config.weighting != "rows":
                     record["val_rmspe_driver_mean"] = _driver_mean(metrics)
                 history.append(record)
                 terms = []

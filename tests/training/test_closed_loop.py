@@ -130,9 +130,11 @@ def test_config_refuses_empty_phases_and_round_trips():
 def test_weighting_by_drivers_gives_each_driver_one_share_and_keeps_by_their_mean():
     from atd3_sumo.training.closed_loop import _per_driver
 
-    weights = _per_driver(np.array(["a", "a", "a", "b", "c", "c"]))
-    for members in ([0, 1, 2], [3], [4, 5]):
-        assert weights[members].sum().item() == pytest.approx(1.0)
+    owners = np.array(["a", "a", "a", "a", "b", "c", "c"])
+    for power, totals in ((0.0, (1, 1, 1)), (0.5, (2, 1, 2 ** 0.5)), (1.0, (4, 1, 2))):
+        weights = _per_driver(owners, power)
+        for members, total in zip(([0, 1, 2, 3], [4], [5, 6]), totals, strict=True):
+            assert weights[members].sum().item() == pytest.approx(total)
     eps = synthetic_episodes(6, n_steps=110, seed=5, n_drivers=3)
     cfg = replace(TINY, weighting="drivers", phases=((30, 6),))
     result = train_closed_loop(cfg, episode_windows(eps, 10), eps, eps, progress=False)
