@@ -14,16 +14,17 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import time
 
-from atd3_sumo.studies.zone_placement import StudyConfig, placement_overlay
+from atd3_sumo.studies.zone_placement import StudyConfig
 from atd3_sumo.sumo.scenario.scenario_files import ScenarioFiles
 from atd3_sumo.sumo.scenario.sumocfg import read_sumocfg
 
 BEFORE = {"set-up": 3, "warm-up": 1, "placement run": 3}
 """Readings per stage before the scenario was read once (by the code of a00c13c)."""
 AFTER = {"set-up": 1, "warm-up": 1, "placement run": 1}
+"""Readings per stage now (counted by tests/studies/test_zone_study.py and
+tests/sumo/test_user_scenario.py)."""
 
 
 def _median_s(fn, repeats: int) -> float:
@@ -43,23 +44,6 @@ def main() -> None:
     files = ScenarioFiles.resolve(args.scenario)
     parse_s = _median_s(lambda: read_sumocfg(files.config), args.repeats)
     read_s = _median_s(files.read, args.repeats)
-    reads, real = [], subprocess.run
-
-    def counting(cmd, *a, **k):
-        if "--save-configuration" in cmd:
-            reads.append(cmd)
-        return real(cmd, *a, **k)
-
-    subprocess.run = counting
-    try:  # the set-up's reading: the scenario, its bundle, every placement's overlay
-        scenario = files.read()
-        scenario.bundle()
-        cfg = StudyConfig()
-        for offset in cfg.placements_s:
-            placement_overlay(scenario.layout, offset)
-    finally:
-        subprocess.run = real
-    assert len(reads) == AFTER["set-up"], reads
     cfg = StudyConfig()
     warmups = len(cfg.seeds) * len(cfg.demand_scales) * len(cfg.shares)
     runs = warmups * len(cfg.placements_s)

@@ -412,8 +412,7 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                     record["val_rmspe_driver_mean"] = _driver_mean(metrics)
                 history.append(record)
                 terms = []
-                key = (metrics.collisions, metrics.rmspe if config.weighting == "rows"
-                       else record["val_rmspe_driver_mean"])
+                key = (metrics.collisions, record.get("val_rmspe_driver_mean", metrics.rmspe))
                 if key < best["key"]:
                     best = {"key": key, "state": copy.deepcopy(actor.state_dict()),
                             "update": update,
