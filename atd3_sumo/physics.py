@@ -53,6 +53,15 @@ def rmspe(sim_speed_mps: np.ndarray, obs_speed_mps: np.ndarray) -> float:
     return float(np.sqrt(np.sum((sim - obs) ** 2) / den))
 
 
+def speed_change_energy(speed_mps, lag_steps: int):
+    """Σ over each row of (v(t + lag) - v(t))², m²/s², (N,) from speeds (N, S): how much a
+    driver's speed moves over ``lag_steps``. Numpy arrays or torch tensors alike (the
+    closed-loop loss takes gradients through it)."""
+    if not 1 <= lag_steps < speed_mps.shape[-1]:
+        raise ValueError(f"lag_steps must be in [1, {speed_mps.shape[-1]}), got {lag_steps}")
+    return ((speed_mps[..., lag_steps:] - speed_mps[..., :-lag_steps]) ** 2).sum(-1)
+
+
 def following_ttc_drac(gap_m, follower_speed_mps, leader_speed_mps):
     """Time to collision and deceleration rate to avoid the crash of a follower closing on
     its leader at constant speeds (SUMO's SSM definitions for a following situation).

@@ -11,6 +11,7 @@ from atd3_sumo.physics import (
     merge_ttc_drac,
     observed_accel,
     rmspe,
+    speed_change_energy,
     speed_reward,
 )
 
@@ -68,6 +69,18 @@ def test_rmspe_by_hand():
     assert rmspe(np.array([11.0, 9.0]), np.array([10.0, 10.0])) == pytest.approx(0.1)
     with pytest.raises(ValueError):
         rmspe(np.zeros(3), np.zeros(3))
+
+
+def test_speed_change_energy_by_hand_numpy_and_torch():
+    import torch
+
+    # speeds 0, 1, 3, 6 over a lag of 2 steps: changes 3 and 5, energy 9 + 25 = 34
+    v = np.array([[0.0, 1.0, 3.0, 6.0], [2.0, 2.0, 2.0, 2.0]])
+    assert speed_change_energy(v, 2).tolist() == [34.0, 0.0]
+    assert speed_change_energy(torch.tensor(v), 2).tolist() == [34.0, 0.0]
+    for lag in (0, 4):
+        with pytest.raises(ValueError, match="lag_steps"):
+            speed_change_energy(v, lag)
 
 
 def test_reward_prefers_closer_speed_and_guards_standstill():

@@ -140,6 +140,13 @@ def _train(args) -> int:
     return 0
 
 
+def _merged(base: dict, overrides: dict) -> dict:
+    """``base`` with ``overrides``, a nested section (such as ``loss``) merged key by key, so
+    that overriding one loss weight keeps the recipe's others."""
+    return {k: ({**base[k], **v} if isinstance(v, dict) and isinstance(base.get(k), dict)
+                else v) for k, v in {**base, **overrides}.items()}
+
+
 def _stage_configs(args, overrides: dict):
     """The closed-loop config (None without that stage) and the TD3 fields (None without
     TD3) of ``args.trainer``; a --config a stage would refuse raises ValueError here,
@@ -151,9 +158,9 @@ def _stage_configs(args, overrides: dict):
     cl, td3 = None, None
     if args.trainer.startswith("closed-loop") or args.trainer == "population":
         base = population_recipe() if args.trainer == "population" else ClosedLoopConfig()
-        cl = ClosedLoopConfig.from_dict({**base.to_dict(),
-                                         **(overrides.get("closed_loop", {}) if both
-                                            else overrides)})
+        cl = ClosedLoopConfig.from_dict(_merged(base.to_dict(),
+                                                overrides.get("closed_loop", {}) if both
+                                                else overrides))
         if args.seed is not None:
             cl = replace(cl, seed=args.seed)
     if args.trainer.endswith("td3"):

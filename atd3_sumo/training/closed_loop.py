@@ -10,10 +10,15 @@ judged on (40 s).
 Loss of a batch of rollouts (speeds v, gaps g; observed v°, g°):
 
     RMSPE²(v) + gap_weight · Σ(g - g°)² / Σ g°² + barrier_weight · mean(relu(barrier_gap_m - g)²)
+              + fluctuation_weight · (sqrt(E(v) / E(v°)) - 1)²
 
 The first term is the metric itself (pooled RMSPE of speed, squared); the second ties the
 gap to the recorded one; the barrier makes gaps under ``barrier_gap_m`` costly, and a
-collision (g <= 0) very costly, because the metric alone never sees a crash.
+collision (g <= 0) very costly, because the metric alone never sees a crash. The last asks
+the batch's speeds to move as much as the people's (E: the energy of speed changes over
+``fluctuation_lag_s``, :func:`atd3_sumo.physics.speed_change_energy`): a pointwise speed
+error is lowest for a driver that smooths what it cannot time, and such a driver damps the
+leader's fluctuations that people pass on, so a string of them makes no waves.
 
 A driver-conditioned actor (``actor.driver_dim`` > 0) is trained as an auto-decoder
 (:mod:`atd3_sumo.driver_population`): every training driver owns a vector z, learned with
@@ -47,7 +52,7 @@ from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import fit_normalizer, make_observation, warmup_steps
-from atd3_sumo.physics import kinematic_step
+from atd3_sumo.physics import kinematic_step, speed_change_energy
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.scoring import evaluate
 from atd3_sumo.torch_threads import one_torch_thread
@@ -64,6 +69,15 @@ class RolloutLoss:
     """Gaps below this are penalised quadratically, m."""
     barrier_weight: float = 100.0
     """Weight of the mean squared gap shortfall below ``barrier_gap_m``, 1/m²."""
+    fluctuation_weight: float = 0.0
+    """Weight of (sqrt(E_sim / E_obs) - 1)², E the batch's energy of speed changes over
+    ``fluctuation_lag_s`` (0: the term is not computed)."""
+    fluctuation_lag_s: float = 1.0
+    """Lag of the speed changes the fluctuation term compares, s."""
+
+    def __post_init__(self):
+        if self.fluctuation_weight < 0 or self.fluctuation_lag_s <= 0:
+            raise ValueError("fluctuation_weight must be >= 0 and fluctuation_lag_s > 0")
 
 
 WEIGHTINGS = {"rows": 1.0, "sqrt": 0.5, "drivers": 0.0}
@@ -283,8 +297,15 @@ def rollout_loss(actor, normalizer, speed_mps: torch.Tensor, leader_speed_mps: t
     gap_term = ((g_sim - g_obs) ** 2).sum() / (g_obs**2).sum()
     barrier_term = (torch.relu(loss.barrier_gap_m - g_sim) ** 2).mean()
     total = speed_term + loss.gap_weight * gap_term + loss.barrier_weight * barrier_term
-    return total, {"speed": speed_term.item(), "gap": gap_term.item(),
-                   "barrier": barrier_term.item()}
+    terms = {"speed": speed_term.item(), "gap": gap_term.item(), "barrier": barrier_term.item()}
+    if loss.fluctuation_weight > 0:
+        lag = round(loss.fluctuation_lag_s / dt_s)
+        ratio = (speed_change_energy(v_sim, lag).sum().clamp_min(1e-9)
+                 / speed_change_energy(v_obs, lag).sum().clamp_min(1e-9)) ** 0.5
+        fluctuation_term = (ratio - 1.0) ** 2
+        total = total + loss.fluctuation_weight * fluctuation_term
+        terms["fluctuation"] = fluctuation_term.item()
+    return total, terms
 
 
 def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: EpisodeSet,

@@ -20,7 +20,7 @@ TINY_TD3 = {"epochs": 2, "cycles_per_epoch": 5, "updates_per_cycle": 2, "env_bat
             "batch_size": 32, "critic_hidden_size": 16, "critic_warmup_epochs": 1,
             "actor": {"hidden_size": 16}}
 TINY_CL = {"phases": [[20, 3], [60, 1]], "batch_size": 8, "eval_every_updates": 2,
-           "actor": {"hidden_size": 16}}
+           "actor": {"hidden_size": 16}, "loss": {"fluctuation_weight": 0.1}}
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +40,13 @@ def test_train_writes_policy_history_metrics_and_card(trained):
     run = trained / "run"
     policy = load_policy(run / "policy.pt")
     assert policy.metadata["config"]["seed"] == 3
+    # one loss weight overridden, the recipe's others kept
+    loss = policy.metadata["config"]["loss"]
+    assert loss["fluctuation_weight"] == 0.1 and loss["barrier_gap_m"] == 0.5
     assert set(policy.metadata["test_metrics"]["per_site"]) == {"I-80", "US-101"}
     history = [json.loads(line) for line in (run / "history.jsonl").read_text().splitlines()]
     assert [h["update"] for h in history] == [2, 4]
+    assert all(h["loss_fluctuation"] >= 0 for h in history)
     # windows from every recorded row outnumber those cut every 10 rows from inside the
     # training episodes alone
     rows = warmup_steps(policy.history_steps) + history[0]["rollout_steps"]

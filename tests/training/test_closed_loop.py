@@ -71,6 +71,24 @@ def test_gap_and_barrier_terms_by_hand():
     assert total.item() == pytest.approx(2.0 * 0.25 + 10.0 * 0.25)
 
 
+def test_fluctuation_term_by_hand():
+    # the recorded follower speeds up at 1 m/s², the 'actor' at 0.5 m/s²: every 1-s speed
+    # change is half the recorded one, so sqrt(E_sim / E_obs) = 0.5 and the term (0.5 - 1)²
+    rows = HISTORY_STEPS + 20
+    speed = (10.0 + 0.1 * torch.arange(rows, dtype=torch.float32))[None]
+    gap = torch.full((1, rows), 20.0)
+    normalizer = fit_normalizer(synthetic_episodes(2, n_steps=40))
+    plain, terms = rollout_loss(_Constant(0.5), normalizer, speed, speed, gap, HISTORY_STEPS,
+                                0.1, RolloutLoss())
+    assert "fluctuation" not in terms  # weight 0: not computed, the recipe's loss unchanged
+    total, terms = rollout_loss(_Constant(0.5), normalizer, speed, speed, gap, HISTORY_STEPS,
+                                0.1, RolloutLoss(fluctuation_weight=2.0))
+    assert terms["fluctuation"] == pytest.approx(0.25, rel=1e-4)
+    assert total.item() == pytest.approx(plain.item() + 2.0 * 0.25, rel=1e-4)
+    with pytest.raises(ValueError, match="fluctuation"):
+        RolloutLoss(fluctuation_weight=-1.0)
+
+
 def test_training_lowers_the_rollout_error_and_keeps_the_best(episodes):
     result = train_closed_loop(replace(TINY, phases=((30, 12),), eval_every_updates=4,
                                        learning_rate=3e-3),
