@@ -1,23 +1,30 @@
-"""Time headways on the shipped highway against NGSIM I-80's training drivers (KS distance).
+"""Time headways in a shipped scenario against recorded drivers (KS distance).
 
-Runs the shipped highway with the same seed, demand and duration, through the
+``--site highway`` (the default): the shipped highway against NGSIM I-80's training
+drivers, followers at 5-15 m/s. ``--site motorway``: the shipped motorway (120 km/h)
+against OpenACC's motorway drivers (every split: the site records 4), followers at
+20-40 m/s; it needs a cache prepared with OpenACC (``--cache``).
+
+Runs the scenario with the same seed, demand and duration, through the
 learned-driver API in a plain libsumo loop: with its learned vType driven by the policy
 (the shipped 20 %), and with every vehicle SUMO's IDM (share 0). With ``--population P`` (a
 driver-conditioned policy) two more runs: its learned vehicles each drawn from its training
 drivers (the population), and all of them its unknown driver (``--drivers mean``, the same
 network as one homogeneous driver). Every vehicle's time gap is sampled once a second where
-it follows at 5-15 m/s (:mod:`atd3_sumo.sumo.outputs.headways`); the learned drivers' samples,
-SUMO's IDM drivers' (share 0 run) and the recorded followers of the training split's I-80
-drivers are compared by their Kolmogorov-Smirnov distance to NGSIM.
+it follows in the site's speed band (:mod:`atd3_sumo.sumo.outputs.headways`); the learned
+drivers' samples, SUMO's IDM drivers' (share 0 run) and the recorded followers are compared
+by their Kolmogorov-Smirnov distance to the recorded ones.
 
-    .venv/bin/python benchmarks/headways.py [--policy P] [--population P] [--duration 900]
-        [--demand-scale 1] [--json runs/headways.json] [--figure docs/figures/headways.png]
+    .venv/bin/python benchmarks/headways.py [--site highway|motorway] [--cache DIR]
+        [--policy P] [--population P] [--duration 900] [--demand-scale 1]
+        [--json runs/headways.json] [--figure docs/figures/headways.png]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,19 +39,46 @@ from atd3_sumo.sumo.outputs.headways import (
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "atd3_ngsim.pt"
-HIGHWAY = ROOT / "networks" / "highway" / "highway.sumocfg"
 LEARNED_VTYPE = "learned"
 
 
-def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, seed: int,
-               cfg: HeadwayConfig, drivers_mode: str = "population") -> dict[str, np.ndarray]:
-    """One highway run: time gaps of the learned drivers and of SUMO's, s."""
+@dataclass(frozen=True)
+class Site:
+    """A shipped scenario and the recorded drivers its headways are held against."""
+
+    sumocfg: Path
+    """The scenario's configuration."""
+    reference_site: str
+    """Site of the recorded drivers in the episode cache."""
+    reference: str
+    """Short name of the recorded drivers in the printed table."""
+    splits: tuple[str, ...]
+    """Splits whose drivers are the reference."""
+    speed_range_mps: tuple[float, float]
+    """Follower speeds sampled, m/s."""
+    outputs: tuple[str, str]
+    """Default JSON and figure names."""
+
+
+SITES = {
+    "highway": Site(ROOT / "networks" / "highway" / "highway.sumocfg", "I-80", "NGSIM",
+                    ("train",), (5.0, 15.0), ("headways.json", "headways.png")),
+    "motorway": Site(ROOT / "networks" / "motorway" / "motorway.sumocfg", "OpenACC motorway",
+                     "OpenACC", ("train", "validation", "test"), (20.0, 40.0),
+                     ("headways_motorway.json", "headways_motorway.png")),
+}
+
+
+def sample_run(sumocfg: Path, policy, learned: bool, duration_s: float, demand_scale: float,
+               seed: int, cfg: HeadwayConfig,
+               drivers_mode: str = "population") -> dict[str, np.ndarray]:
+    """One run of a scenario: time gaps of the learned drivers and of SUMO's, s."""
     import libsumo
 
     from atd3_sumo.sumo.binaries import sumo_binary
     from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 
-    libsumo.start([sumo_binary("sumo"), "-c", str(HIGHWAY), "--seed", str(seed), "--scale",
+    libsumo.start([sumo_binary("sumo"), "-c", str(sumocfg), "--seed", str(seed), "--scale",
                    repr(demand_scale), "--end", repr(duration_s), "--no-step-log", "true",
                    "--no-warnings", "true"])
     try:
@@ -66,26 +100,43 @@ def sample_run(policy, learned: bool, duration_s: float, demand_scale: float, se
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--site", choices=sorted(SITES), default="highway",
+                    help="scenario and recorded drivers (default: highway against NGSIM I-80)")
+    ap.add_argument("--cache", type=Path, help="episode cache (default: data/cache)")
     ap.add_argument("--policy", type=Path, default=SHIPPED)
     ap.add_argument("--population", type=Path, help="a driver-conditioned policy: adds its "
                     "population and its unknown driver as two more sources")
     ap.add_argument("--duration", type=float, default=900.0, help="simulated s (default 900)")
     ap.add_argument("--demand-scale", type=float, default=1.0, help="factor on the demand")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--json", type=Path, default=ROOT / "runs" / "headways.json")
-    ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "headways.png")
+    ap.add_argument("--json", type=Path, help="default: runs/headways.json "
+                    "(runs/headways_motorway.json for the motorway)")
+    ap.add_argument("--figure", type=Path, help="default: docs/figures/headways.png "
+                    "(docs/figures/headways_motorway.png)")
     args = ap.parse_args(argv)
+    site = SITES[args.site]
+    args.json = args.json or ROOT / "runs" / site.outputs[0]
+    args.figure = args.figure or ROOT / "docs" / "figures" / site.outputs[1]
 
+    from atd3_sumo.data.episode_set import EpisodeSet
     from atd3_sumo.data.prepare import load_split
     from atd3_sumo.policy_file import load_policy
 
-    cfg = HeadwayConfig()
+    cfg = HeadwayConfig(speed_range_mps=site.speed_range_mps)
+    recorded = EpisodeSet.concat([load_split(s, args.cache) for s in site.splits])
+    recorded = recorded.where_site(site.reference_site)
+    if not len(recorded):
+        raise SystemExit(f"no {site.reference_site} episodes in the cache: prepare one with "
+                         f"its source and pass --cache")
+    ref = (f"{site.reference} {site.reference_site.removeprefix('OpenACC ')} "
+           f"{'training ' if site.splits == ('train',) else ''}drivers")
+    reference = episode_headways(recorded, cfg)
     policy = load_policy(args.policy)
-    train = load_split("train")
-    ngsim = episode_headways(train.subset(np.flatnonzero(train.site == "I-80")), cfg)
-    learned_run = sample_run(policy, True, args.duration, args.demand_scale, args.seed, cfg)
-    sumo_run = sample_run(policy, False, args.duration, args.demand_scale, args.seed, cfg)
-    samples = {"NGSIM I-80 training drivers": ngsim,
+    learned_run = sample_run(site.sumocfg, policy, True, args.duration, args.demand_scale,
+                             args.seed, cfg)
+    sumo_run = sample_run(site.sumocfg, policy, False, args.duration, args.demand_scale,
+                          args.seed, cfg)
+    samples = {ref: reference,
                f"learned drivers ({args.policy.stem})": learned_run["learned"],
                "SUMO's IDM (share 0)": sumo_run["sumo"]}
     if args.population is not None:
@@ -94,15 +145,16 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"{args.population} is not a driver-conditioned policy")
         for mode, label in (("population", "population, drivers drawn"),
                             ("mean", "population's unknown driver, all alike")):
-            run = sample_run(population, True, args.duration, args.demand_scale, args.seed,
-                             cfg, mode)
+            run = sample_run(site.sumocfg, population, True, args.duration, args.demand_scale,
+                             args.seed, cfg, mode)
             samples[f"{label} ({args.population.stem})"] = run["learned"]
-    ref = "NGSIM I-80 training drivers"
     empty = [name for name, h in samples.items() if not len(h)]
     if empty:
-        raise SystemExit(f"no car-following samples at 5-15 m/s from {empty}: a longer "
-                         "--duration or a higher --demand-scale gives some")
-    result = {"config": {"speed_range_mps": cfg.speed_range_mps,
+        lo, hi = site.speed_range_mps
+        raise SystemExit(f"no car-following samples at {lo:g}-{hi:g} m/s from {empty}: a "
+                         "longer --duration or a higher --demand-scale gives some")
+    result = {"config": {"site": args.site, "reference": ref,
+                         "speed_range_mps": cfg.speed_range_mps,
                          "max_headway_s": cfg.max_headway_s,
                          "sample_every_s": cfg.sample_every_s, "duration_s": args.duration,
                          "demand_scale": args.demand_scale, "seed": args.seed,
@@ -110,17 +162,18 @@ def main(argv: list[str] | None = None) -> None:
               "sources": {name: {"samples": int(len(h)), "median_s": float(np.median(h)),
                                  "p10_s": float(np.quantile(h, 0.1)),
                                  "p90_s": float(np.quantile(h, 0.9)),
-                                 "ks_to_ngsim": 0.0 if name == ref else ks_distance(h, ngsim)}
+                                 "ks_to_reference": 0.0 if name == ref
+                                 else ks_distance(h, reference)}
                           for name, h in samples.items()},
-              "sumo_drivers_beside_learned_ks": ks_distance(learned_run["sumo"], ngsim)}
+              "sumo_drivers_beside_learned_ks": ks_distance(learned_run["sumo"], reference)}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2))
     args.figure.parent.mkdir(parents=True, exist_ok=True)
     plot_headways(samples, ref, args.figure)
     for name, r in result["sources"].items():
         print(f"{name:58s} n={r['samples']:6d}  median {r['median_s']:.2f} s  "
-              f"10-90 % [{r['p10_s']:.2f}, {r['p90_s']:.2f}] s  KS to NGSIM "
-              f"{r['ks_to_ngsim']:.3f}")
+              f"10-90 % [{r['p10_s']:.2f}, {r['p90_s']:.2f}] s  KS to {site.reference} "
+              f"{r['ks_to_reference']:.3f}")
     print(f"wrote {args.json}, {args.figure}")
 
 
