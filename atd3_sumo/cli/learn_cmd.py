@@ -165,7 +165,7 @@ def _stage_configs(args, overrides: dict):
             cl = replace(cl, seed=args.seed)
     if args.trainer.endswith("td3"):
         td3 = overrides.get("td3", {}) if both else overrides
-        TD3Config.from_dict({**TD3Config().to_dict(), **td3})
+        TD3Config.from_dict(_merged(TD3Config().to_dict(), td3))
     return cl, td3
 
 
@@ -204,7 +204,7 @@ def _train_stages(args, cl_config, td3_fields, train, validation, stop):
     if td3_fields is not None:
         base = (TD3Config.from_closed_loop(actor=policy.spec) if policy is not None
                 else TD3Config())
-        config = TD3Config.from_dict({**base.to_dict(), **td3_fields})
+        config = TD3Config.from_dict(_merged(base.to_dict(), td3_fields))
         if args.seed is not None:
             config = replace(config, seed=args.seed)
         if args.epochs is not None:
