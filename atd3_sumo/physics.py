@@ -53,6 +53,11 @@ def rmspe(sim_speed_mps: np.ndarray, obs_speed_mps: np.ndarray) -> float:
     return float(np.sqrt(np.sum((sim - obs) ** 2) / den))
 
 
+SPEED_CHANGE_LAG_S = 1.0
+"""Lag over which a follower's speed changes are compared with its leader's (replay) or the
+recorded follower's (the closed-loop loss's fluctuation term), s."""
+
+
 def speed_change_energy(speed_mps, lag_steps: int):
     """Σ over each row of (v(t + lag) - v(t))², m²/s², (N,) from speeds (N, S): how much a
     driver's speed moves over ``lag_steps``. Numpy arrays or torch tensors alike (the

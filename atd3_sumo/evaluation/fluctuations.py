@@ -1,12 +1,12 @@
 """How much of the leader's speed fluctuations a follower passes on, in closed-loop replay.
 
-A follower that moves less than its leader damps the disturbance; a string of such
-followers damps every disturbance, so dense traffic of them makes no stop-and-go waves. The
-measure, per site: the *transfer ratio* sqrt(E(follower) / E(leader)), E the energy of the
-speeds' changes over a lag (:func:`atd3_sumo.physics.speed_change_energy`, pooled over the
-site's episodes), once for the recorded follower (the people) and once for a driver model
-that follows the same replayed leaders in closed loop; ``model / people`` under 1 says the
-model damps what people pass on.
+A follower that moves less than its leader over a second damps the leader's disturbance;
+NGSIM's drivers pass on about as much as their leaders move (I-80: 1.02). The measure, per
+site: the *transfer ratio* sqrt(E(follower) / E(leader)), E the energy of the speeds'
+changes over a lag (:func:`atd3_sumo.physics.speed_change_energy`, pooled over the site's
+episodes), once for the recorded follower (the people) and once for a driver model that
+follows the same replayed leaders in closed loop; ``model / people`` under 1 says the model
+damps what people pass on.
 """
 
 from __future__ import annotations
@@ -16,10 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from atd3_sumo.data.episode_set import EpisodeSet
-from atd3_sumo.physics import speed_change_energy
+from atd3_sumo.physics import SPEED_CHANGE_LAG_S, speed_change_energy
 
-FLUCTUATION_LAG_S = 1.0
-"""Lag of the speed changes compared, s (the closed-loop loss's default too)."""
 POOLED = "pooled"
 """Name of the row over every site's episodes."""
 
@@ -44,7 +42,7 @@ class TransferRatios:
 
 
 def transfer_ratios(sim_speed_mps: np.ndarray, episodes: EpisodeSet, history: int,
-                    lag_s: float = FLUCTUATION_LAG_S) -> list[TransferRatios]:
+                    lag_s: float = SPEED_CHANGE_LAG_S) -> list[TransferRatios]:
     """Per site and pooled, over the simulated rows: ``sim_speed_mps`` (N, L - history) of a
     rollout of ``episodes`` whose first ``history`` rows were observed."""
     sim = np.asarray(sim_speed_mps, dtype=np.float64)

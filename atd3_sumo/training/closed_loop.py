@@ -17,8 +17,8 @@ gap to the recorded one; the barrier makes gaps under ``barrier_gap_m`` costly, 
 collision (g <= 0) very costly, because the metric alone never sees a crash. The last asks
 the batch's speeds to move as much as the people's (E: the energy of speed changes over
 ``fluctuation_lag_s``, :func:`atd3_sumo.physics.speed_change_energy`): a pointwise speed
-error is lowest for a driver that smooths what it cannot time, and such a driver damps the
-leader's fluctuations that people pass on, so a string of them makes no waves.
+error is lowest for a driver that smooths what it cannot time, and such a driver passes on
+less of its leader's fluctuations than people do (docs/ring_and_headways.md measures both).
 
 A driver-conditioned actor (``actor.driver_dim`` > 0) is trained as an auto-decoder
 (:mod:`atd3_sumo.driver_population`): every training driver owns a vector z, learned with
@@ -52,7 +52,7 @@ from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.interrupt import Interrupted
 from atd3_sumo.models.actors import ActorSpec, build_actor
 from atd3_sumo.observation import fit_normalizer, make_observation, warmup_steps
-from atd3_sumo.physics import kinematic_step, speed_change_energy
+from atd3_sumo.physics import SPEED_CHANGE_LAG_S, kinematic_step, speed_change_energy
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.scoring import evaluate
 from atd3_sumo.torch_threads import one_torch_thread
@@ -72,7 +72,7 @@ class RolloutLoss:
     fluctuation_weight: float = 0.0
     """Weight of (sqrt(E_sim / E_obs) - 1)², E the batch's energy of speed changes over
     ``fluctuation_lag_s`` (0: the term is not computed)."""
-    fluctuation_lag_s: float = 1.0
+    fluctuation_lag_s: float = SPEED_CHANGE_LAG_S
     """Lag of the speed changes the fluctuation term compares, s."""
 
     def __post_init__(self):
