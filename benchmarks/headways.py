@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -169,12 +170,12 @@ def main(argv: list[str] | None = None) -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2))
     args.figure.parent.mkdir(parents=True, exist_ok=True)
-    plot_headways(samples, ref, args.figure)
+    plot_headways(samples, ref, args.figure, cfg)
     for name, r in result["sources"].items():
         print(f"{name:58s} n={r['samples']:6d}  median {r['median_s']:.2f} s  "
               f"10-90 % [{r['p10_s']:.2f}, {r['p90_s']:.2f}] s  KS to {site.reference} "
               f"{r['ks_to_reference']:.3f}")
-    print(f"wrote {args.json}, {args.figure}")
+    print(f"wrote {os.path.relpath(args.json)}, {os.path.relpath(args.figure)}")
 
 
 if __name__ == "__main__":

@@ -106,9 +106,10 @@ class HeadwaySampler:
         return time_headways(gap, speed, self.cfg)
 
 
-def plot_headways(samples: dict[str, np.ndarray], reference: str, path):
+def plot_headways(samples: dict[str, np.ndarray], reference: str, path,
+                  cfg: HeadwayConfig = HeadwayConfig()):
     """Empirical CDFs of the time gaps of every source, with each one's KS distance to
-    ``reference``."""
+    ``reference``; ``cfg`` says which samples were taken (the axis label)."""
     from atd3_sumo.figures import new_figure, save_png
 
     fig, ax = new_figure(figsize=(6.5, 4))
@@ -118,7 +119,8 @@ def plot_headways(samples: dict[str, np.ndarray], reference: str, path):
             f"{name}: KS {ks_distance(h, samples[reference]):.3f}"
         ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", label=f"{label} "
                 f"(n={len(x)})", lw=2.5 if name == reference else 1.5)
-    ax.set_xlabel("time gap in car following at 5-15 m/s, s")
+    lo, hi = cfg.speed_range_mps
+    ax.set_xlabel(f"time gap in car following at {lo:g}-{hi:g} m/s, s")
     ax.set_ylabel("share of samples at most")
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
