@@ -52,21 +52,29 @@ class Site:
     reference_site: str
     """Site of the recorded drivers in the episode cache."""
     reference: str
-    """Short name of the recorded drivers in the printed table."""
+    """Who the recorded drivers are, as printed."""
+    source: str
+    """Short name of their source, as printed after "KS to"."""
     splits: tuple[str, ...]
     """Splits whose drivers are the reference."""
     speed_range_mps: tuple[float, float]
     """Follower speeds sampled, m/s."""
-    outputs: tuple[str, str]
-    """Default JSON and figure names."""
+    policy: Path
+    """Default policy of the learned drivers (one whose envelope covers the site's speeds)."""
+    json_name: str
+    """Default name of the JSON report under runs/."""
+    figure_name: str
+    """Default name of the figure under docs/figures/."""
 
 
 SITES = {
-    "highway": Site(ROOT / "networks" / "highway" / "highway.sumocfg", "I-80", "NGSIM",
-                    ("train",), (5.0, 15.0), ("headways.json", "headways.png")),
+    "highway": Site(ROOT / "networks" / "highway" / "highway.sumocfg", "I-80",
+                    "NGSIM I-80 training drivers", "NGSIM", ("train",), (5.0, 15.0), SHIPPED,
+                    "headways.json", "headways.png"),
     "motorway": Site(ROOT / "networks" / "motorway" / "motorway.sumocfg", "OpenACC motorway",
-                     "OpenACC", ("train", "validation", "test"), (20.0, 40.0),
-                     ("headways_motorway.json", "headways_motorway.png")),
+                     "OpenACC motorway drivers", "OpenACC", ("train", "validation", "test"),
+                     (20.0, 40.0), ROOT / "policies" / "atd3_ngsim_openacc.pt",
+                     "headways_motorway.json", "headways_motorway.png"),
 }
 
 
@@ -104,7 +112,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--site", choices=sorted(SITES), default="highway",
                     help="scenario and recorded drivers (default: highway against NGSIM I-80)")
     ap.add_argument("--cache", type=Path, help="episode cache (default: data/cache)")
-    ap.add_argument("--policy", type=Path, default=SHIPPED)
+    ap.add_argument("--policy", type=Path, help="policy of the learned drivers (default: "
+                    "the shipped one for the highway, the NGSIM + OpenACC one for the "
+                    "motorway)")
     ap.add_argument("--population", type=Path, help="a driver-conditioned policy: adds its "
                     "population and its unknown driver as two more sources")
     ap.add_argument("--duration", type=float, default=900.0, help="simulated s (default 900)")
@@ -116,8 +126,9 @@ def main(argv: list[str] | None = None) -> None:
                     "(docs/figures/headways_motorway.png)")
     args = ap.parse_args(argv)
     site = SITES[args.site]
-    args.json = args.json or ROOT / "runs" / site.outputs[0]
-    args.figure = args.figure or ROOT / "docs" / "figures" / site.outputs[1]
+    args.policy = args.policy or site.policy
+    args.json = args.json or ROOT / "runs" / site.json_name
+    args.figure = args.figure or ROOT / "docs" / "figures" / site.figure_name
 
     from atd3_sumo.data.episode_set import EpisodeSet
     from atd3_sumo.data.prepare import load_split
@@ -127,11 +138,14 @@ def main(argv: list[str] | None = None) -> None:
     recorded = EpisodeSet.concat([load_split(s, args.cache) for s in site.splits])
     recorded = recorded.where_site(site.reference_site)
     if not len(recorded):
-        raise SystemExit(f"no {site.reference_site} episodes in the cache: prepare one with "
-                         f"its source and pass --cache")
-    ref = (f"{site.reference} {site.reference_site.removeprefix('OpenACC ')} "
-           f"{'training ' if site.splits == ('train',) else ''}drivers")
+        raise SystemExit(f"no {site.reference_site} episodes in the cache: prepare one with its "
+                         "source (atd3-sumo data prepare --source ../shared/ngsim --source "
+                         "../shared/openacc --cache runs/cache_all) and pass --cache")
+    ref = site.reference
     reference = episode_headways(recorded, cfg)
+    if not len(reference):
+        lo, hi = site.speed_range_mps
+        raise SystemExit(f"the {ref} never follow at {lo:g}-{hi:g} m/s: no reference")
     policy = load_policy(args.policy)
     learned_run = sample_run(site.sumocfg, policy, True, args.duration, args.demand_scale,
                              args.seed, cfg)
@@ -173,7 +187,7 @@ def main(argv: list[str] | None = None) -> None:
     plot_headways(samples, ref, args.figure, cfg)
     for name, r in result["sources"].items():
         print(f"{name:58s} n={r['samples']:6d}  median {r['median_s']:.2f} s  "
-              f"10-90 % [{r['p10_s']:.2f}, {r['p90_s']:.2f}] s  KS to {site.reference} "
+              f"10-90 % [{r['p10_s']:.2f}, {r['p90_s']:.2f}] s  KS to {site.source} "
               f"{r['ks_to_reference']:.3f}")
     print(f"wrote {os.path.relpath(args.json)}, {os.path.relpath(args.figure)}")
 

@@ -3,9 +3,10 @@
 Replays every episode of a split closed loop (only the leader replayed) and prints, per site
 and pooled, the transfer ratio sqrt(E(follower) / E(leader)) of 1-s speed changes
 (``atd3_sumo.evaluation.fluctuations``) of the recorded followers and of each policy's,
-and the policy's over the people's: under 1, the policy damps what people pass on, and a
-ring of it forms no waves. A driver-conditioned policy drives as its unknown driver (z = 0);
-with ``--own-drivers`` (training split only) every episode is driven by its own driver's z.
+and the policy's over the people's: under 1, the policy damps what people pass on. A
+driver-conditioned policy drives as its unknown driver (z = 0); with ``--own-drivers``
+(training split only) every episode of a driver the policy knows is driven by that driver's
+z, the others by the unknown driver (the count is printed).
 
     .venv/bin/python benchmarks/speed_fluctuations.py POLICY [POLICY ...]
         [--cache runs/cache_all] [--split test] [--own-drivers] [--json FILE]
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from atd3_sumo.data.prepare import load_split
+from atd3_sumo.driver_population import MEAN_DRIVER
 from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.evaluation.fluctuations import transfer_ratios
 from atd3_sumo.observation import warmup_steps
@@ -48,8 +50,11 @@ def main() -> None:
                 raise SystemExit(f"{path} is not driver-conditioned: it has no drivers")
             known = set(policy.drivers.driver_ids)
             # drivers the policy was not trained on (another cache's) drive as the unknown one
+            own = np.array([d in known for d in episodes.driver_id])
+            print(f"{path}: {own.sum()} of {len(own)} episodes driven by their own driver's z")
             model = policy.as_drivers(np.stack([
-                policy.drivers.vector(d if d in known else "mean") for d in episodes.driver_id]))
+                policy.drivers.vector(d if d in known else MEAN_DRIVER)
+                for d in episodes.driver_id]))
         history = warmup_steps(policy.history_steps)
         sim = rollout(model, episodes, history, policy.accel_bounds_mps2).speed_mps
         rows = transfer_ratios(sim, episodes, history)

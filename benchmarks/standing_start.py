@@ -22,13 +22,17 @@ from pathlib import Path
 import numpy as np
 
 from atd3_sumo.data.synthetic import synthetic_episodes
+from atd3_sumo.driver_population import MEAN_DRIVER
 from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.observation import warmup_steps
 from atd3_sumo.policy_file import load_policy
 
 ROWS = 310
+"""Rows of each episode (0.1 s each): the observed warm-up, then the simulated rest."""
 HOLD_S = 2.0
+"""A leader that pulls away does so this long after the episode starts, s."""
 LEADER_TOP_MPS = 8.0
+"""Speed at which a leader that pulls away stops accelerating, m/s."""
 
 
 def standing_episodes(n: int, gap_m: float, leader_accel_mps2: float, dt_s: float = 0.1):
@@ -55,21 +59,25 @@ def main() -> None:
         policy = load_policy(path)
         if policy.drivers is None:
             raise SystemExit(f"{path} is not driver-conditioned: it has no population")
-        z = np.vstack([policy.drivers.vector("mean")[None], policy.drivers.z])
+        z = np.vstack([policy.drivers.vector(MEAN_DRIVER)[None], policy.drivers.z])
+        history = warmup_steps(policy.history_steps)
         print(f"{path}: {len(z) - 1} training drivers and the unknown driver")
         for gap in args.gap:
             eps = standing_episodes(len(z), gap, args.leader_accel)
-            sim = rollout(policy.as_drivers(z), eps, warmup_steps(policy.history_steps),
-                          policy.accel_bounds_mps2)
+            sim = rollout(policy.as_drivers(z), eps, history, policy.accel_bounds_mps2)
+            simulated_s = (ROWS - history) * eps.dt_s
             if args.leader_accel > 0:
                 passed = sim.speed_mps > 1.0
-                start_s = np.where(passed.any(1), passed.argmax(1) * eps.dt_s - HOLD_S, np.inf)
+                # simulated step i is the episode's row history + i
+                start_s = np.where(passed.any(1),
+                                   (history + passed.argmax(1)) * eps.dt_s - HOLD_S, np.inf)
                 print(f"  gap {gap:5.1f} m: never passed 1 m/s {int(np.isinf(start_s).sum())}"
                       f"/{len(z)}; median {np.median(start_s):.1f} s after the leader "
                       f"started (unknown driver {start_s[0]:.1f} s)")
             else:
                 closed = sim.gap_m[:, -1] < gap - 1.0
-                print(f"  gap {gap:5.1f} m: closed up > 1 m in 30 s {int(closed.sum())}/{len(z)}"
+                print(f"  gap {gap:5.1f} m: closed up > 1 m in {simulated_s:.0f} s "
+                      f"{int(closed.sum())}/{len(z)}"
                       f"; median top speed {np.median(sim.speed_mps.max(1)):.2f} m/s, final "
                       f"gap {np.median(sim.gap_m[:, -1]):.1f} m")
 

@@ -140,11 +140,19 @@ def _train(args) -> int:
     return 0
 
 
-def _merged(base: dict, overrides: dict) -> dict:
+def _merged(base: dict, overrides) -> dict:
     """``base`` with ``overrides``, a nested section (such as ``loss``) merged key by key, so
     that overriding one loss weight keeps the recipe's others."""
-    return {k: ({**base[k], **v} if isinstance(v, dict) and isinstance(base.get(k), dict)
-                else v) for k, v in {**base, **overrides}.items()}
+    if not isinstance(overrides, dict):
+        raise ValueError(f"--config: a configuration must be a JSON object, got {overrides!r}")
+    merged = dict(base)
+    for key, value in overrides.items():
+        if isinstance(base.get(key), dict):
+            if not isinstance(value, dict):
+                raise ValueError(f"--config: {key!r} must be a JSON object, got {value!r}")
+            value = {**base[key], **value}
+        merged[key] = value
+    return merged
 
 
 def _stage_configs(args, overrides: dict):

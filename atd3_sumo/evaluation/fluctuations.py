@@ -57,8 +57,9 @@ def transfer_ratios(sim_speed_mps: np.ndarray, episodes: EpisodeSet, history: in
     out = []
     for site, mask in [*groups, (POOLED, np.ones(len(episodes), dtype=bool))]:
         leader = energies["leader"][mask].sum()
-        if leader <= 0:
-            raise ValueError(f"the leaders of {site} never change speed: no transfer to measure")
+        if leader <= 0 or energies["people"][mask].sum() <= 0:
+            raise ValueError(f"the leaders or the recorded followers of {site} never change "
+                             "speed: no transfer to measure")
         out.append(TransferRatios(site, int(mask.sum()),
                                   float(np.sqrt(energies["people"][mask].sum() / leader)),
                                   float(np.sqrt(energies["sim"][mask].sum() / leader))))

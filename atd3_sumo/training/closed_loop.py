@@ -77,9 +77,13 @@ class RolloutLoss:
 
     def __post_init__(self):
         if self.fluctuation_weight < 0 or self.fluctuation_lag_s <= 0:
-            raise ValueError("fluctuation_weight must be >= 0 and fluctuation_lag_s > 0")
+            raise ValueError(f"fluctuation_weight must be >= 0 and fluctuation_lag_s > 0, got "
+                             f"{self.fluctuation_weight} and {self.fluctuation_lag_s}")
 
 
+MIN_SPEED_CHANGE_ENERGY = 1e-6
+"""Batches whose recorded speeds change less than this (Σ squared changes, m²/s²) carry
+no fluctuation term."""
 WEIGHTINGS = {"rows": 1.0, "sqrt": 0.5, "drivers": 0.0}
 """How :class:`ClosedLoopConfig` weighs the training drivers: the power of a driver's
 number of windows that its windows weigh together."""
@@ -104,8 +108,8 @@ class ClosedLoopConfig:
     grad_clip_norm: float = 1.0
     """Gradient norm clip (backpropagation through hundreds of steps can spike)."""
     loss: RolloutLoss = field(default_factory=lambda: RolloutLoss(barrier_gap_m=0.5))
-    """Weights of the gap and barrier terms (barrier under 0.5 m: NGSIM's queues stop at
-    1-2 m, which a 2 m barrier would push away)."""
+    """Weights of the gap, barrier and fluctuation terms (barrier under 0.5 m: NGSIM's queues
+    stop at 1-2 m, which a 2 m barrier would push away; no fluctuation term)."""
     window_stride_steps: int = 10
     """Training windows start every this many rows of the recordings."""
     all_rows: bool = True
@@ -300,9 +304,12 @@ def rollout_loss(actor, normalizer, speed_mps: torch.Tensor, leader_speed_mps: t
     terms = {"speed": speed_term.item(), "gap": gap_term.item(), "barrier": barrier_term.item()}
     if loss.fluctuation_weight > 0:
         lag = round(loss.fluctuation_lag_s / dt_s)
-        ratio = (speed_change_energy(v_sim, lag).sum().clamp_min(1e-9)
-                 / speed_change_energy(v_obs, lag).sum().clamp_min(1e-9)) ** 0.5
-        fluctuation_term = (ratio - 1.0) ** 2
+        e_obs = speed_change_energy(v_obs, lag).sum()
+        fluctuation_term = torch.zeros(())
+        if e_obs > MIN_SPEED_CHANGE_ENERGY:  # a batch of still queues has nothing to match
+            # the floor keeps the square root's gradient finite where the rollouts hold speed
+            e_sim = speed_change_energy(v_sim, lag).sum().clamp_min(MIN_SPEED_CHANGE_ENERGY)
+            fluctuation_term = ((e_sim / e_obs) ** 0.5 - 1.0) ** 2
         total = total + loss.fluctuation_weight * fluctuation_term
         terms["fluctuation"] = fluctuation_term.item()
     return total, terms
@@ -322,6 +329,13 @@ def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: Ep
     """
     if len(train) == 0 or len(validation) == 0:
         raise ValueError("training needs non-empty train and validation episode sets")
+    if config.loss.fluctuation_weight > 0:
+        lag = round(config.loss.fluctuation_lag_s / train.dt_s)
+        shortest = min(steps for steps, _ in config.phases)
+        if not 1 <= lag < shortest:
+            raise ValueError(f"fluctuation_lag_s {config.loss.fluctuation_lag_s} s is {lag} "
+                             f"steps of {train.dt_s} s: it must be at least one step and "
+                             f"shorter than the shortest phase's {shortest} rollout steps")
     with one_torch_thread():
         return _train(config, windows, train, validation, progress, out_dir, resume, stop)
 

@@ -122,11 +122,13 @@ class TD3Config:
     def from_dict(cls, d: dict) -> TD3Config:
         """Inverse of :meth:`to_dict`; unknown keys are an error."""
         d = dict(d)
-        actor = ActorSpec(**d.pop("actor", {}))
         unknown = set(d) - {f for f in cls.__dataclass_fields__}
         if unknown:
             raise ValueError(f"unknown TD3 config keys: {sorted(unknown)}")
-        return cls(actor=actor, **d)
+        try:
+            return cls(actor=ActorSpec(**d.pop("actor", {})), **d)
+        except TypeError as exc:  # a wrong type or an unknown key of the actor
+            raise ValueError(f"not a TD3 configuration: {exc}") from exc
 
 
 @dataclass

@@ -73,6 +73,8 @@ CASES = [
     ("config_not_json", "train --config {tmp}/text.pt --out {tmp}/o", "not a configuration"),
     ("config_wrong_type", "train --config {tmp}/config_text_batch.json --out {tmp}/o",
      "not a closed-loop configuration"),
+    ("config_section_not_an_object", "train --config {tmp}/config_loss_number.json --out {tmp}/o",
+     "'loss' must be a JSON object"),
     ("episode_steps_zero", "data prepare --episode-steps 0",
      "argument --episode-steps: 0 must be at least 1"),
     ("warmup_steps_negative", "data prepare --warmup-steps -1",
@@ -124,6 +126,7 @@ def _inputs(tmp: Path, policy_path: Path) -> None:
     torch.save([1, 2, 3], tmp / "list.pt")
     (tmp / "text.pt").write_text("hello, not a pickle\n")
     (tmp / "config_text_batch.json").write_text('{"batch_size": "ten"}')
+    (tmp / "config_loss_number.json").write_text('{"loss": 5}')
     _scenario(tmp, "s_missing_network", lambda s: s.pop("network"))
     _scenario(tmp, "s_zone_beyond", lambda s: s["zones"][0].update(start_m=2900, length_m=300))
     overlay = json.loads((HIGHWAY / "highway.overlay.json").read_text())

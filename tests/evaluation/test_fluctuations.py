@@ -41,5 +41,5 @@ def test_transfer_ratios_refuse_misfits():
     with pytest.raises(ValueError, match="do not fit"):
         transfer_ratios(np.zeros((2, 19)), eps, HISTORY)
     still = replace(eps, leader_speed_mps=np.full((2, 30), 10.0))
-    with pytest.raises(ValueError, match="never change speed"):
+    with pytest.raises(ValueError, match="never change"):
         transfer_ratios(np.zeros((2, 20)), still, HISTORY)

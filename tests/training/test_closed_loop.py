@@ -85,8 +85,32 @@ def test_fluctuation_term_by_hand():
                                 0.1, RolloutLoss(fluctuation_weight=2.0))
     assert terms["fluctuation"] == pytest.approx(0.25, rel=1e-4)
     assert total.item() == pytest.approx(plain.item() + 2.0 * 0.25, rel=1e-4)
+    # rollouts that hold their speed pass nothing on: (0 - 1)², a finite loss
+    _, terms = rollout_loss(_Constant(0.0), normalizer, speed, speed, gap, HISTORY_STEPS, 0.1,
+                            RolloutLoss(fluctuation_weight=1.0))
+    assert terms["fluctuation"] == pytest.approx(1.0, abs=1e-3)  # up to the energy floor
+    # recorded followers that never change speed: nothing to match, no term
+    still = torch.full((1, rows), 10.0)
+    _, terms = rollout_loss(_Constant(0.5), normalizer, still, still, gap, HISTORY_STEPS, 0.1,
+                            RolloutLoss(fluctuation_weight=1.0))
+    assert terms["fluctuation"] == 0.0
     with pytest.raises(ValueError, match="fluctuation"):
         RolloutLoss(fluctuation_weight=-1.0)
+
+
+def test_fluctuation_gradients_are_finite_and_a_lag_longer_than_a_phase_is_refused(episodes):
+    torch.manual_seed(0)
+    spec = ActorSpec(hidden_size=8)
+    policy = Policy(build_actor(spec), spec, fit_normalizer(episodes))
+    loss, _ = rollout_loss(policy.actor, policy.normalizer, *_tensors(episodes), HISTORY_STEPS,
+                           episodes.dt_s, RolloutLoss(fluctuation_weight=1.0))
+    loss.backward()
+    assert all(torch.isfinite(p.grad).all() for p in policy.actor.parameters())
+    # TINY's shortest phase rolls out 20 steps: a 3-s lag (30 steps) cannot be compared
+    config = replace(TINY, loss=RolloutLoss(fluctuation_weight=1.0, fluctuation_lag_s=3.0))
+    with pytest.raises(ValueError, match="shortest phase"):
+        train_closed_loop(config, episode_windows(episodes, 10), episodes, episodes,
+                          progress=False)
 
 
 def test_training_lowers_the_rollout_error_and_keeps_the_best(episodes):
