@@ -57,11 +57,16 @@ class ObsNormalizer:
     """Feature standard deviations in SI units, all > 0."""
 
     @classmethod
-    def fit(cls, observations: np.ndarray) -> ObsNormalizer:
-        """Fit to observations of shape (..., 3)."""
+    def fit(cls, observations: np.ndarray, weights: np.ndarray | None = None) -> ObsNormalizer:
+        """Fit to observations of shape (..., 3); ``weights`` (shape (...), >= 0, not all 0)
+        weigh them (None: all alike)."""
         flat = np.asarray(observations, dtype=np.float64).reshape(-1, N_FEATURES)
-        std = np.maximum(flat.std(axis=0), 1e-3)
-        return cls(tuple(float(m) for m in flat.mean(axis=0)), tuple(float(s) for s in std))
+        w = None if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+        if w is not None and (len(w) != len(flat) or (w < 0).any() or w.sum() <= 0):
+            raise ValueError(f"weights must be {len(flat)} non-negative numbers, not all 0")
+        mean = np.average(flat, axis=0, weights=w)
+        std = np.maximum(np.sqrt(np.average((flat - mean) ** 2, axis=0, weights=w)), 1e-3)
+        return cls(tuple(float(m) for m in mean), tuple(float(s) for s in std))
 
     @classmethod
     def identity(cls) -> ObsNormalizer:
@@ -91,11 +96,15 @@ class ObsNormalizer:
         return cls(tuple(map(float, d["mean"])), tuple(map(float, d["std"])))
 
 
-def fit_normalizer(episodes) -> ObsNormalizer:
+def fit_normalizer(episodes, episode_weights: np.ndarray | None = None) -> ObsNormalizer:
     """The normaliser of every trainer: fitted to every observed row of the training
-    episodes (an :class:`~atd3_sumo.data.episode_set.EpisodeSet`)."""
-    return ObsNormalizer.fit(make_observation(episodes.speed_mps, episodes.leader_speed_mps,
-                                              episodes.gap_m))
+    episodes (an :class:`~atd3_sumo.data.episode_set.EpisodeSet`), each episode's rows
+    weighing ``episode_weights`` (shape (N,); None: every row alike)."""
+    observations = make_observation(episodes.speed_mps, episodes.leader_speed_mps,
+                                    episodes.gap_m)
+    weights = None if episode_weights is None else np.broadcast_to(
+        np.asarray(episode_weights, dtype=np.float64)[:, None], observations.shape[:2])
+    return ObsNormalizer.fit(observations, weights)
 
 
 def sliding_states(observations: np.ndarray, history: int = HISTORY_STEPS) -> np.ndarray:

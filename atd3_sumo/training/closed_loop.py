@@ -135,6 +135,10 @@ class ClosedLoopConfig:
     together weigh as one driver, 'sqrt' as the square root of their number (between the
     two), and the kept update has the lowest mean of the validation drivers' RMSPEs (sources
     that record few drivers for hours, as OpenACC's, then weigh less by their hours)."""
+    weighted_normalizer: bool = False
+    """Fit the observation normaliser to the training rows weighed as ``weighting`` weighs
+    the drivers (False: every row alike). With 'drivers', OpenACC's hours at 20-37 m/s
+    then no longer set the scale of NGSIM's queues."""
     seed: int = 0
     """Seeds weight initialisation and batch order: the same seed gives the same actor."""
 
@@ -366,7 +370,9 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
     T = warmup_steps(config.actor.history_steps)
-    normalizer = fit_normalizer(train)
+    normalizer = fit_normalizer(train, _per_driver(
+        train.driver_id, WEIGHTINGS[config.weighting]).numpy() if config.weighted_normalizer
+        else None)
     actor = build_actor(config.actor)
     drivers = _DriverVectors(config, windows, T, generator) if config.actor.driver_dim else None
     groups = [{"params": actor.parameters()}]

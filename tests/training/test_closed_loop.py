@@ -187,5 +187,12 @@ def test_weighting_by_drivers_gives_each_driver_one_share_and_keeps_by_their_mea
     assert md["best_update"] == best["update"] and md["val_rmspe"] == best["val_rmspe"]
     assert md["val_rmspe_driver_mean"] == best["val_rmspe_driver_mean"]
     assert ClosedLoopConfig.from_dict(cfg.to_dict()) == cfg
+    assert result.policy.normalizer == fit_normalizer(eps)  # every row alike by default
+    # driver0 holds 3 of the 5 episodes, driver1 2: weighed by drivers, each weighs alike
+    eps = synthetic_episodes(5, n_steps=110, seed=5, n_drivers=2)
+    cfg = replace(cfg, weighted_normalizer=True, phases=((30, 2),))
+    result = train_closed_loop(cfg, episode_windows(eps, 10), eps, eps, progress=False)
+    assert result.policy.normalizer == fit_normalizer(eps, np.array([2, 3, 2, 3, 2]) / 6)
+    assert result.policy.normalizer != fit_normalizer(eps)
     with pytest.raises(ValueError, match="weighting"):
         ClosedLoopConfig(weighting="hours")
