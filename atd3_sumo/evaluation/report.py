@@ -79,7 +79,9 @@ def model_card(policy: Policy, metrics: dict) -> str:
         recipe = (f"phases (rollout steps, updates) {cfg.get('phases')}, batch "
                   f"{cfg.get('batch_size')}, lr {cfg.get('learning_rate')}, loss "
                   f"{cfg.get('loss')}, windows every {cfg.get('window_stride_steps')} rows of "
-                  f"{rows}")
+                  f"{rows}, drivers weighed by {cfg.get('weighting', 'rows')}"
+                  + (", the normaliser fitted to the rows weighed alike"
+                     if cfg.get("weighted_normalizer") else ""))
     else:
         kept = (f"epoch {md.get('best_epoch')}" if md.get("best_epoch", -1) >= 0
                 else "the starting actor (no TD3 epoch beat it on validation)")

@@ -10,7 +10,7 @@ from atd3_sumo.cli import main
 from atd3_sumo.data.paths import default_source_dir
 from atd3_sumo.data.prepare import load_split, prepare
 from atd3_sumo.envs.rollout import rollout
-from atd3_sumo.observation import warmup_steps
+from atd3_sumo.observation import fit_normalizer, warmup_steps
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.shipped import POLICY_PATH
 
@@ -20,7 +20,8 @@ TINY_TD3 = {"epochs": 2, "cycles_per_epoch": 5, "updates_per_cycle": 2, "env_bat
             "batch_size": 32, "critic_hidden_size": 16, "critic_warmup_epochs": 1,
             "actor": {"hidden_size": 16}}
 TINY_CL = {"phases": [[20, 3], [60, 1]], "batch_size": 8, "eval_every_updates": 2,
-           "actor": {"hidden_size": 16}, "loss": {"fluctuation_weight": 0.1}}
+           "actor": {"hidden_size": 16}, "loss": {"fluctuation_weight": 0.1},
+           "weighting": "drivers", "weighted_normalizer": True}
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +53,13 @@ def test_train_writes_policy_history_metrics_and_card(trained):
     rows = warmup_steps(policy.history_steps) + history[0]["rollout_steps"]
     train = load_split("train", trained / "cache")
     assert history[0]["windows"] > len(train) * ((train.n_steps - rows) // 10 + 1)
+    # the normaliser weighs every training driver alike, as the rollouts do
+    _, owner, counts = np.unique(train.driver_id, return_inverse=True, return_counts=True)
+    assert policy.normalizer == fit_normalizer(train, 1.0 / counts[owner])
+    assert policy.normalizer != fit_normalizer(train)
     card = (run / "model_card.md").read_text()
     assert "Closed-loop test metrics" in card and "Training envelope" in card
+    assert "drivers weighed by drivers, the normaliser fitted to the rows weighed alike" in card
     assert policy.envelope is not None
 
 
