@@ -35,7 +35,10 @@ def main() -> None:
     train, test = load_split("train", args.cache), load_split("test", args.cache)
     pooled = calibrate_cma_cached(train, args.cache)
     models = {"IDM-CMA (pooled)": IDMDriver(pooled)}
-    policies = {p.name: load_policy(p) for p in args.policies}
+    if len(set(args.policies)) < len(args.policies):
+        raise SystemExit("a policy is named twice")
+    # labelled by the path as given: runs/*/policy.pt share a file name
+    policies = {str(p): load_policy(p) for p in args.policies}
     out = {}
     print("RMSPE of speed % on each site's test drivers (x: ratio to IDM-CMA calibrated on "
           "that site / on all sites)")
@@ -48,7 +51,7 @@ def main() -> None:
                      "idm_site_params": asdict(own), "idm_pooled_params": asdict(pooled)}
         print(f"{site} ({out[site]['test_drivers']} test drivers):")
         for name, value in row.items():
-            print(f"  {name:<36}{100 * value:7.2f} %  x{value / row['IDM-CMA (site)']:.2f} / "
+            print(f"  {name:<40}{100 * value:7.2f} %  x{value / row['IDM-CMA (site)']:.2f} / "
                   f"x{value / row['IDM-CMA (pooled)']:.2f}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1, default=str) + "\n")
