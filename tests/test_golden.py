@@ -1,12 +1,16 @@
-"""Golden test: the shipped policy, evaluated on the prepared test split it was trained
-beside, reproduces the test metrics stored in its file."""
+"""Golden tests: the shipped policies, evaluated on the prepared test split they were trained
+beside, reproduce the test metrics stored in their files."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
-from atd3_sumo.data.paths import default_cache_dir
-from atd3_sumo.data.prepare import load_split
+from atd3_sumo.data.paths import default_cache_dir, default_source_dir
+from atd3_sumo.data.prepare import load_split, prepare
+
+OPENACC = Path(__file__).resolve().parents[1].parent / "shared" / "openacc"
 
 
 def _compare(now, stored, where: str = "metrics") -> None:
@@ -40,3 +44,20 @@ def test_shipped_policy_reproduces_its_test_metrics(policy):
                     f"on (digest {train.digest()[:12]} != {policy.metadata.get('train_digest')})")
     stored = policy.metadata["test_metrics"]
     _compare(evaluate_by_site(policy, load_split("test")), stored)
+
+
+@pytest.mark.slow
+def test_motorway_policy_reproduces_its_test_metrics(tmp_path):
+    """policies/atd3_ngsim_openacc.pt on NGSIM + OpenACC, prepared here as its card says."""
+    from atd3_sumo.evaluation.report import evaluate_by_site
+    from atd3_sumo.policy_file import load_policy
+    from atd3_sumo.shipped import POLICY_PATH
+
+    if not (OPENACC.is_dir() and default_source_dir().is_dir()):
+        pytest.skip(f"no NGSIM or OpenACC sources at {default_source_dir()}, {OPENACC}")
+    prepare([default_source_dir(), OPENACC], tmp_path)
+    policy = load_policy(POLICY_PATH.with_name("atd3_ngsim_openacc.pt"))
+    # the sources are the shipped ones: another digest means ingestion changed under the file
+    assert load_split("train", tmp_path).digest() == policy.metadata["train_digest"]
+    _compare(evaluate_by_site(policy, load_split("test", tmp_path)),
+             policy.metadata["test_metrics"])
