@@ -54,8 +54,10 @@ def write_plain_sumo(folder: Path) -> None:
     # study's warm-up and measured time) keeps its demand
     write_demand(scenario, scenario.learned_share, folder / f"{name}.rou.xml",
                  FLOWS_END_S, corridor.edge_length_m)
+    # the policy its learned drivers default to, relative to this same folder
+    named = {} if scenario.policy is None else {"policy": scenario.policy}
     (folder / f"{name}.overlay.json").write_text(
-        json.dumps(overlay_of(scenario, corridor), indent=1) + "\n")
+        json.dumps({**overlay_of(scenario, corridor), **named}, indent=1) + "\n")
     (folder / f"{name}.sumocfg").write_text(f"""<?xml version="1.0" encoding="UTF-8"?>
 <!-- Plain-SUMO view of scenario {name} (default learned share). In sumo-gui alone the
      learned vehicles are driven by their vType's IDM. With the learned drivers, run it

@@ -17,20 +17,41 @@ from atd3_sumo.sumo.run.runner import SSM_ENGINES, SSMConfig
 DEMO_SCENARIO = "highway"
 
 
-def _policy(path: str | None):
+def _policy_path(given: str | None, named: str | Path | None = None) -> Path:
+    """``--policy``; else the policy the scenario or its overlay names (said on stderr);
+    else the shipped default."""
+    if given is not None:
+        return Path(given)
+    if named is not None:
+        print(f"learned drivers: {named} (named by the scenario; --policy chooses another)",
+              file=sys.stderr)
+        return Path(named)
+    return SHIPPED_POLICY
+
+
+def _policy(given: str | None, named: str | Path | None = None):
+    """The policy of :func:`_policy_path`, loaded."""
     from atd3_sumo.policy_file import load_policy
 
-    p = Path(path) if path else SHIPPED_POLICY
+    p = _policy_path(given, named)
     if not p.is_file():
         hint = ("the shipped policy is made by `atd3-sumo train --seed 0 --out DIR` (see the "
                 "README) and "
-                f"saved as {SHIPPED_POLICY}" if path is None else "check the path")
+                f"saved as {SHIPPED_POLICY}" if p == SHIPPED_POLICY else "check the path")
         raise FileNotFoundError(f"policy file {p} does not exist: {hint}")
     return load_policy(p)
 
 
+def _overlay_policy(overlay: str | Path | None) -> str | None:
+    """The policy an overlay file names (an absolute path), or None."""
+    from atd3_sumo.sumo.scenario.overlay import read_overlay
+
+    return None if overlay is None else read_overlay(overlay).get("policy")
+
+
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--policy", help=f"policy file (default: {SHIPPED_POLICY})")
+    p.add_argument("--policy", help="policy file (default: the one the scenario or its "
+                   f"overlay names, else {SHIPPED_POLICY})")
     p.add_argument("--share", type=options.share, help="share of learned drivers (default: the "
                    "scenario's; for a .sumocfg: a seeded share of all vehicles, drawn per "
                    "vehicle at departure)")
@@ -86,15 +107,17 @@ def _add_demand_scale(p: argparse.ArgumentParser) -> None:
                    help="factor on every flow of the scenario (default 1.0)")
 
 
-def run_one(scenario_name: str, policy, out: Path, cfg, episode: str | None = None,
+def run_one(scenario_name: str, policy: str | None, out: Path, cfg, episode: str | None = None,
             demand_scale: float = 1.0, gui: bool = False) -> dict:
     """Run a shipped-style scenario (a replay scenario with its recorded leader), its flows
-    scaled by ``demand_scale``, and return its summary."""
+    scaled by ``demand_scale``, with the policy file ``policy`` (None: the scenario's, else
+    the shipped default), and return its summary."""
     from atd3_sumo.sumo.run.replay import ReplayHook, load_replay_episode
     from atd3_sumo.sumo.run.runner import run_scenario
     from atd3_sumo.sumo.scenario.description import load_scenario
 
     scenario = replace(load_scenario(scenario_name), demand_scale=demand_scale)
+    policy = _policy(policy, scenario.policy_path)
     hook = None
     if scenario.replay:
         hook = ReplayHook(scenario, load_replay_episode(scenario, episode), policy.history_steps)
@@ -118,6 +141,7 @@ def _print(summary: dict, out: Path) -> int:
 
 def cmd_run(args) -> int:
     from atd3_sumo.sumo.run.runner import run_sumocfg
+    from atd3_sumo.sumo.scenario.scenario_files import ScenarioFiles
     from atd3_sumo.sumo.scenario.sumocfg import is_sumo_config
 
     cfg = _run_config(args)
@@ -127,8 +151,11 @@ def cmd_run(args) -> int:
                              "scenario; a .sumocfg runs with its own demand")
         source = Path(args.scenario)
         out = Path(args.out) if args.out else source.parent / f"{source.stem}.atd3"
-        summary = run_sumocfg(source, _policy(args.policy), out, cfg,
-                              args.learned_vtype or (), args.overlay, args.gui)
+        # read once: the overlay may name the policy
+        scenario = ScenarioFiles(source.resolve(), None if args.overlay is None
+                                 else Path(args.overlay)).read()
+        summary = run_sumocfg(scenario, _policy(args.policy, scenario.layout.policy_path), out,
+                              cfg, args.learned_vtype or (), None, args.gui)
     else:
         if args.learned_vtype or args.overlay:
             raise ValueError("--learned-vtype and --overlay apply to a .sumocfg; a scenario "
@@ -136,7 +163,7 @@ def cmd_run(args) -> int:
                              "in its scenario.json")
         out = Path(args.out) if args.out else Path("runs") / Path(args.scenario).name
         cfg = replace(cfg, seed=0 if cfg.seed is None else cfg.seed)
-        summary = run_one(args.scenario, _policy(args.policy), out, cfg, args.episode,
+        summary = run_one(args.scenario, args.policy, out, cfg, args.episode,
                           args.demand_scale, args.gui)
     return _print(summary, out)
 
@@ -147,7 +174,7 @@ def cmd_demo(args) -> int:
 
     cfg = RunConfig(seed=args.seed, controller=ControllerConfig(envelope=args.envelope),
                     drivers=args.drivers)
-    return _print(run_one(DEMO_SCENARIO, _policy(None), Path(args.out), cfg,
+    return _print(run_one(DEMO_SCENARIO, None, Path(args.out), cfg,
                           demand_scale=args.demand_scale), Path(args.out))
 
 
@@ -172,11 +199,11 @@ def cmd_zones(args) -> int:
                       drivers=args.drivers)
     parallel = ParallelConfig(workers=args.workers, address=args.address,
                               progress=not args.no_progress)
-    policy = Path(args.policy) if args.policy else SHIPPED_POLICY
     scenario = ScenarioFiles.resolve(args.scenario, args.overlay)
     if scenario.overlay is None:
         raise ValueError(f"{scenario.config}: a zone study needs --overlay OVERLAY.json "
                          "naming the corridor, the hotspot and the zone to move")
+    policy = _policy_path(args.policy, _overlay_policy(scenario.overlay))
     try:
         result = placement_study(scenario, policy, args.out, cfg, parallel)
     except KeyboardInterrupt:
@@ -264,7 +291,8 @@ def register(subparsers) -> None:
                    "number of cores)")
     p.add_argument("--address", help="join a running Ray cluster (e.g. 'auto' or HOST:6379) "
                    "instead of starting a local one")
-    p.add_argument("--policy", help=f"policy file (default: {SHIPPED_POLICY})")
+    p.add_argument("--policy", help="policy file (default: the one the scenario or its "
+                   f"overlay names, else {SHIPPED_POLICY})")
     p.add_argument("--keep-outputs", action="store_true", help="keep every run's SUMO outputs "
                    "under OUT/runs/ (large)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -314,6 +314,11 @@ def test_cli_rejects_bad_study_input(merge, tmp_path, capsys):
     assert "before the start of the road" in capsys.readouterr().err
     assert main(["zones", "highway", "--settle", "15", "--out", out]) == 2
     assert "multiple of the detector period" in capsys.readouterr().err
+    # the motorway's overlay names its policy, and the study says so before it checks
+    assert main(["zones", "motorway", "--offsets", "200", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "learned drivers: " in err and "atd3_ngsim_openacc.pt (named by" in err
+    assert "before the start of the road" in err
     assert main(["zones", "nowhere.sumocfg", "--out", out]) == 2
     assert "no scenario" in capsys.readouterr().err
     with pytest.raises(SystemExit):  # an option value out of range: argparse refuses it

@@ -120,10 +120,23 @@ def _copy(tmp_path, edit):
     (lambda r: r.update(network="missing.net.xml"), "build it"),
     (lambda r: r["ad_segments"][0].update(glance_rate=2), "unknown keys"),
     (lambda r: r.update(demand_scale=0), "demand_scale"),
+    (lambda r: r.update(policy="nowhere.pt"), "policy 'nowhere.pt' names no file"),
+    (lambda r: r.update(policy=3), "policy must be a path"),
 ])
 def test_bad_scenarios_are_refused(tmp_path, edit, message):
     with pytest.raises(ScenarioError, match=message):
         load_scenario(_copy(tmp_path, edit))
+
+
+def test_a_scenario_names_its_policy_relative_to_its_folder(tmp_path):
+    from atd3_sumo.shipped import POLICY_PATH
+
+    motorway = POLICY_PATH.with_name("atd3_ngsim_openacc.pt")
+    assert load_scenario("motorway").policy_path == motorway.resolve()
+    assert load_scenario("highway").policy_path is None  # the shipped default
+    shutil.copy(motorway, tmp_path / "mine.pt")
+    d = _copy(tmp_path, lambda r: r.update(policy="../mine.pt"))
+    assert load_scenario(d).policy_path == (tmp_path / "mine.pt").resolve()
 
 
 def test_bad_json_and_unknown_name(tmp_path):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -222,6 +223,9 @@ def test_bad_user_scenarios_get_clear_errors(ramps, tmp_path, capsys):
                            "lane 'a_b_7' is not in the network")):
         overlay.write_text(json.dumps({"ad_segments": [item]}))
         assert message in error(ramps, "--learned-vtype", "car", "--overlay", overlay)
+    overlay.write_text(json.dumps({"policy": "missing.pt"}))
+    assert "policy 'missing.pt' names no file" in error(ramps, "--learned-vtype", "car",
+                                                         "--overlay", overlay)
     assert not (tmp_path / "x").exists()  # nothing written half-way
 
 
@@ -235,6 +239,27 @@ def test_collision_settings_are_honoured_and_stated(ramps, tmp_path):
     assert definition["mingap_factor"] == -1.0 and "collisionMinGapFactor" in definition["rule"]
     # car and truck name IDM (0.5), bus no model (Krauss, 1)
     assert definition["vtype_factors"] == {"bus": 1.0, "car": 0.5, "truck": 0.5}
+
+
+@pytest.mark.sumo
+def test_the_overlay_names_the_policy_and_policy_overrides_it(ramps, tmp_path, capsys):
+    from atd3_sumo.shipped import POLICY_PATH
+
+    (tmp_path / "drivers").mkdir()
+    mine = tmp_path / "drivers" / "mine.pt"
+    shutil.copy(POLICY_PATH.with_name("atd3_ngsim_openacc.pt"), mine)
+    overlay = tmp_path / "o.json"
+    overlay.write_text(json.dumps({"policy": "drivers/mine.pt"}))  # relative to the overlay
+    run = ["run", str(ramps), "--learned-vtype", "car", "--overlay", str(overlay),
+           "--duration", "5", "--no-progress"]
+    assert main([*run, "--out", str(tmp_path / "a")]) == 0
+    assert f"learned drivers: {mine.resolve()} (named by the scenario" in capsys.readouterr().err
+    assert main([*run, "--policy", str(POLICY_PATH), "--out", str(tmp_path / "b")]) == 0
+    assert "learned drivers:" not in capsys.readouterr().err
+    # the same run with the file the overlay names, and another with the default: the named
+    # policy drove (drawn drivers come from its population, not the default's)
+    a, b = (json.loads((tmp_path / x / "summary.json").read_text()) for x in "ab")
+    assert (a["learned_drivers"]["population"], b["learned_drivers"]["population"]) == (179, 171)
 
 
 @pytest.mark.sumo

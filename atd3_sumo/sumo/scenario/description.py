@@ -165,6 +165,10 @@ class Scenario:
     demand_scale: float = 1.0
     """Factor on every flow's rate (1.2 = 20 % more vehicles per hour); placed vehicles
     are not scaled."""
+    policy: str | None = None
+    """The policy file its learned drivers default to (``--policy`` wins), relative to
+    ``directory`` (the shipped motorway names the NGSIM + OpenACC file); None: the shipped
+    default."""
 
     def __post_init__(self):
         if not (isinstance(self.demand_scale, (int, float)) and self.demand_scale > 0
@@ -176,6 +180,11 @@ class Scenario:
     def net_path(self) -> Path:
         """Absolute path of the built network."""
         return self.directory / self.network
+
+    @property
+    def policy_path(self) -> Path | None:
+        """Absolute path of :attr:`policy`, or None."""
+        return None if self.policy is None else (self.directory / self.policy).resolve()
 
     def with_zones(self, zones) -> Scenario:
         """The same scenario with other deceleration zones."""
@@ -271,6 +280,7 @@ def check_scenario(s: Scenario) -> None:
         raise ScenarioError(f"{where}: vtypes must define {sorted(missing)}")
     if not 0.0 <= s.learned_share <= 1.0:
         raise ScenarioError(f"{where}: learned_share {s.learned_share} is outside [0, 1]")
+    check_policy(s.policy, s.directory, where)
     for r, spec in s.routes.items():
         if not isinstance(spec, dict) or not spec.get("edges"):
             raise ScenarioError(f"{where}: route {r!r} needs a non-empty 'edges' list")
@@ -290,6 +300,18 @@ def check_scenario(s: Scenario) -> None:
     check_layout_items(s, where)
     if not s.flows and not s.initial_vehicles and not s.replay:
         raise ScenarioError(f"{where}: no demand (flows, initial_vehicles or replay)")
+
+
+def check_policy(policy, directory: Path, where: str) -> None:
+    """A scenario's or an overlay's ``policy`` names an existing file (relative to
+    ``directory``)."""
+    if policy is None:
+        return
+    if not isinstance(policy, str) or not policy:
+        raise ScenarioError(f"{where}: policy must be a path (a string), got {policy!r}")
+    if not (Path(directory) / policy).is_file():
+        raise ScenarioError(f"{where}: policy {policy!r} names no file (it is read relative "
+                            f"to {directory})")
 
 
 def check_layout_items(s: Scenario, where: str) -> None:

@@ -13,7 +13,9 @@ be left out when they all lie on one edge); an item's stretch may run on from it
 into the next ones. The other keys of each item are those of the shipped scenarios'
 ``scenario.json`` (:mod:`atd3_sumo.sumo.scenario.description`). Internally the items are placed by
 chainage along the corridor (:mod:`atd3_sumo.sumo.scenario.geometry`), as in the shipped scenarios;
-vehicles off the corridor are outside every zone and ad segment.
+vehicles off the corridor are outside every zone and ad segment. ``policy`` (optional) names
+the policy file that drives its learned vehicles unless ``--policy`` says otherwise, relative
+to the overlay's folder (the shipped motorway's names the NGSIM + OpenACC file).
 
 SUMO's own zone elements need no overlay: a variableSpeedSign or a lane speed in the user's
 additional files binds learned drivers as it binds SUMO's (the controller reads every lane's
@@ -33,11 +35,12 @@ from atd3_sumo.sumo.scenario.description import (
     ScenarioError,
     build_entry,
     check_layout_items,
+    check_policy,
     read_json_object,
 )
 from atd3_sumo.sumo.scenario.geometry import Corridor, check_chainages, read_net
 
-OVERLAY_KEYS = ("corridor", "hotspot", "zones", "ad_segments")
+OVERLAY_KEYS = ("corridor", "hotspot", "zones", "ad_segments", "policy")
 _PLACED = {"zones": (DecelerationZone, "start_m"), "ad_segments": (AdSegment, "start_m"),
            "hotspot": (Hotspot, "position_m")}
 
@@ -62,6 +65,9 @@ def read_overlay(path: str | Path) -> dict:
     if unknown:
         raise ScenarioError(f"overlay {p}: unknown keys {sorted(unknown)} (known: "
                             f"{list(OVERLAY_KEYS)})")
+    check_policy(raw.get("policy"), p.parent, f"overlay {p}")
+    if raw.get("policy") is not None:  # absolute from here on: the overlay's folder is known
+        raw = {**raw, "policy": str((p.parent / raw["policy"]).resolve())}
     return raw
 
 
@@ -105,7 +111,7 @@ def apply_overlay(scenario: Scenario, raw: dict, where: str) -> Scenario:
         else:
             placed[key].append(entry)
     laid = replace(laid, zones=tuple(placed["zones"]), ad_segments=tuple(placed["ad_segments"]),
-                   hotspot=placed["hotspot"])
+                   hotspot=placed["hotspot"], policy=raw.get("policy"))
     check_layout_items(laid, where)
     check_chainages(laid, corridor.total_m)
     return laid
