@@ -62,8 +62,10 @@ class ObsNormalizer:
         weigh them (None: all alike)."""
         flat = np.asarray(observations, dtype=np.float64).reshape(-1, N_FEATURES)
         w = None if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-        if w is not None and (len(w) != len(flat) or (w < 0).any() or w.sum() <= 0):
-            raise ValueError(f"weights must be {len(flat)} non-negative numbers, not all 0")
+        if w is not None and (len(w) != len(flat) or not np.isfinite(w).all() or (w < 0).any()
+                              or w.sum() <= 0):
+            raise ValueError(f"weights must be {len(flat)} finite non-negative numbers, not "
+                             "all 0")
         mean = np.average(flat, axis=0, weights=w)
         std = np.maximum(np.sqrt(np.average((flat - mean) ** 2, axis=0, weights=w)), 1e-3)
         return cls(tuple(float(m) for m in mean), tuple(float(s) for s in std))
@@ -102,8 +104,13 @@ def fit_normalizer(episodes, episode_weights: np.ndarray | None = None) -> ObsNo
     weighing ``episode_weights`` (shape (N,); None: every row alike)."""
     observations = make_observation(episodes.speed_mps, episodes.leader_speed_mps,
                                     episodes.gap_m)
-    weights = None if episode_weights is None else np.broadcast_to(
-        np.asarray(episode_weights, dtype=np.float64)[:, None], observations.shape[:2])
+    weights = None
+    if episode_weights is not None:
+        weights = np.asarray(episode_weights, dtype=np.float64)
+        if weights.shape != (len(observations),):
+            raise ValueError(f"episode_weights must be one per episode ({len(observations)}), "
+                             f"got shape {weights.shape}")
+        weights = np.broadcast_to(weights[:, None], observations.shape[:2])
     return ObsNormalizer.fit(observations, weights)
 
 

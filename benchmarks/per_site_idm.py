@@ -35,7 +35,7 @@ def main() -> None:
     train, test = load_split("train", args.cache), load_split("test", args.cache)
     pooled = calibrate_cma_cached(train, args.cache)
     models = {"IDM-CMA (pooled)": IDMDriver(pooled)}
-    if len(set(args.policies)) < len(args.policies):
+    if len({p.resolve() for p in args.policies}) < len(args.policies):
         raise SystemExit("a policy is named twice")
     # labelled by the path as given: runs/*/policy.pt share a file name
     policies = {str(p): load_policy(p) for p in args.policies}

@@ -22,7 +22,8 @@ def test_weights_count_as_repeated_rows():
     _same(ObsNormalizer.fit(obs, np.ones(3)), ObsNormalizer.fit(obs))
 
 
-@pytest.mark.parametrize("weights", [np.ones(2), -np.ones(3), np.zeros(3)])
+@pytest.mark.parametrize("weights", [np.ones(2), -np.ones(3), np.zeros(3),
+                                     np.array([1.0, np.nan, 1.0])])
 def test_bad_weights_are_refused(weights):
     with pytest.raises(ValueError, match="weights"):
         ObsNormalizer.fit(np.ones((3, 3)), weights)
@@ -32,3 +33,5 @@ def test_episode_weights_weigh_every_row_of_an_episode():
     eps = synthetic_episodes(3, n_steps=40, seed=2)
     _same(fit_normalizer(eps, np.array([0.0, 1.0, 1.0])), fit_normalizer(eps.subset([1, 2])))
     _same(fit_normalizer(eps, np.ones(3)), fit_normalizer(eps))
+    with pytest.raises(ValueError, match="one per episode"):
+        fit_normalizer(eps, np.ones(2))

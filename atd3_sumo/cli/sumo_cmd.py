@@ -23,6 +23,9 @@ def _policy_path(given: str | None, named: str | Path | None = None) -> Path:
     if given is not None:
         return Path(given)
     if named is not None:
+        if not Path(named).is_file():
+            raise FileNotFoundError(f"the scenario names policy {named}, which does not "
+                                    "exist: pass --policy, or mend its 'policy' key")
         print(f"learned drivers: {named} (named by the scenario; --policy chooses another)",
               file=sys.stderr)
         return Path(named)
@@ -42,11 +45,11 @@ def _policy(given: str | None, named: str | Path | None = None):
     return load_policy(p)
 
 
-def _overlay_policy(overlay: str | Path | None) -> str | None:
-    """The policy an overlay file names (an absolute path), or None."""
-    from atd3_sumo.sumo.scenario.overlay import read_overlay
+def _overlay_policy(overlay: Path | None) -> Path | None:
+    """The policy an overlay file names, or None."""
+    from atd3_sumo.sumo.scenario.overlay import named_policy, read_overlay
 
-    return None if overlay is None else read_overlay(overlay).get("policy")
+    return None if overlay is None else named_policy(overlay, read_overlay(overlay))
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -152,8 +155,7 @@ def cmd_run(args) -> int:
         source = Path(args.scenario)
         out = Path(args.out) if args.out else source.parent / f"{source.stem}.atd3"
         # read once: the overlay may name the policy
-        scenario = ScenarioFiles(source.resolve(), None if args.overlay is None
-                                 else Path(args.overlay)).read()
+        scenario = ScenarioFiles.resolve(source, args.overlay).read()
         summary = run_sumocfg(scenario, _policy(args.policy, scenario.layout.policy_path), out,
                               cfg, args.learned_vtype or (), None, args.gui)
     else:

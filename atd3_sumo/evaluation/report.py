@@ -79,8 +79,8 @@ def model_card(policy: Policy, metrics: dict) -> str:
         recipe = (f"phases (rollout steps, updates) {cfg.get('phases')}, batch "
                   f"{cfg.get('batch_size')}, lr {cfg.get('learning_rate')}, loss "
                   f"{cfg.get('loss')}, windows every {cfg.get('window_stride_steps')} rows of "
-                  f"{rows}, drivers weighed by {cfg.get('weighting', 'rows')}"
-                  + (", the normaliser fitted to the rows weighed alike"
+                  f"{rows}, weighting '{cfg.get('weighting', 'rows')}'"
+                  + (" (the normaliser's rows weighed the same way)"
                      if cfg.get("weighted_normalizer") else ""))
     else:
         kept = (f"epoch {md.get('best_epoch')}" if md.get("best_epoch", -1) >= 0

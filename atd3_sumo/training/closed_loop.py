@@ -138,7 +138,8 @@ class ClosedLoopConfig:
     weighted_normalizer: bool = False
     """Fit the observation normaliser to the training rows weighed as ``weighting`` weighs
     the drivers (False: every row alike). With 'drivers', OpenACC's hours at 20-37 m/s
-    then no longer set the scale of NGSIM's queues."""
+    then no longer set the scale of NGSIM's queues. Exact for 'drivers'; for 'sqrt' a
+    driver's weight counts its training episodes, not its windows."""
     seed: int = 0
     """Seeds weight initialisation and batch order: the same seed gives the same actor."""
 

@@ -59,7 +59,7 @@ def test_train_writes_policy_history_metrics_and_card(trained):
     assert policy.normalizer != fit_normalizer(train)
     card = (run / "model_card.md").read_text()
     assert "Closed-loop test metrics" in card and "Training envelope" in card
-    assert "drivers weighed by drivers, the normaliser fitted to the rows weighed alike" in card
+    assert "weighting 'drivers' (the normaliser's rows weighed the same way)" in card
     assert policy.envelope is not None
 
 

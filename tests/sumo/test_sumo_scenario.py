@@ -120,7 +120,6 @@ def _copy(tmp_path, edit):
     (lambda r: r.update(network="missing.net.xml"), "build it"),
     (lambda r: r["ad_segments"][0].update(glance_rate=2), "unknown keys"),
     (lambda r: r.update(demand_scale=0), "demand_scale"),
-    (lambda r: r.update(policy="nowhere.pt"), "policy 'nowhere.pt' names no file"),
     (lambda r: r.update(policy=3), "policy must be a path"),
 ])
 def test_bad_scenarios_are_refused(tmp_path, edit, message):
@@ -137,6 +136,9 @@ def test_a_scenario_names_its_policy_relative_to_its_folder(tmp_path):
     shutil.copy(motorway, tmp_path / "mine.pt")
     d = _copy(tmp_path, lambda r: r.update(policy="../mine.pt"))
     assert load_scenario(d).policy_path == (tmp_path / "mine.pt").resolve()
+    # a copied folder whose policy is not beside it still loads: --policy may stand in
+    (tmp_path / "mine.pt").unlink()
+    assert not load_scenario(d).policy_path.exists()
 
 
 def test_bad_json_and_unknown_name(tmp_path):

@@ -224,8 +224,8 @@ def test_bad_user_scenarios_get_clear_errors(ramps, tmp_path, capsys):
         overlay.write_text(json.dumps({"ad_segments": [item]}))
         assert message in error(ramps, "--learned-vtype", "car", "--overlay", overlay)
     overlay.write_text(json.dumps({"policy": "missing.pt"}))
-    assert "policy 'missing.pt' names no file" in error(ramps, "--learned-vtype", "car",
-                                                         "--overlay", overlay)
+    said = error(ramps, "--learned-vtype", "car", "--overlay", overlay)
+    assert f"names policy {(tmp_path / 'missing.pt').resolve()}, which does not exist" in said
     assert not (tmp_path / "x").exists()  # nothing written half-way
 
 
@@ -254,12 +254,16 @@ def test_the_overlay_names_the_policy_and_policy_overrides_it(ramps, tmp_path, c
            "--duration", "5", "--no-progress"]
     assert main([*run, "--out", str(tmp_path / "a")]) == 0
     assert f"learned drivers: {mine.resolve()} (named by the scenario" in capsys.readouterr().err
+    mine.unlink()  # a named policy gone missing: --policy stands in
     assert main([*run, "--policy", str(POLICY_PATH), "--out", str(tmp_path / "b")]) == 0
     assert "learned drivers:" not in capsys.readouterr().err
     # the same run with the file the overlay names, and another with the default: the named
     # policy drove (drawn drivers come from its population, not the default's)
     a, b = (json.loads((tmp_path / x / "summary.json").read_text()) for x in "ab")
     assert (a["learned_drivers"]["population"], b["learned_drivers"]["population"]) == (179, 171)
+    # and the summary tells the two files apart
+    assert a["policy"]["train_digest"] != b["policy"]["train_digest"]
+    assert (a["policy"]["seed"], b["policy"]["seed"]) == (1, 0)
 
 
 @pytest.mark.sumo

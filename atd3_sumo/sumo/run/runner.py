@@ -487,9 +487,12 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
         "sumo_warnings": emergency_braking_warnings(staging / SUMO_LOG),
         **run["emergency_braking"]}
     return {
-        "policy": {k: policy.metadata.get(k) for k in ("name", "data_digest", "trained")
-                   if k in policy.metadata} | {"architecture": policy.spec.architecture,
-                                               "history_steps": policy.history_steps},
+        # what tells two policy files apart: their training data and run
+        "policy": {k: policy.metadata[k] for k in ("trainer", "train_digest", "best_update")
+                   if k in policy.metadata}
+                  | {"seed": policy.metadata.get("config", {}).get("seed"),
+                     "architecture": policy.spec.architecture,
+                     "history_steps": policy.history_steps},
         "seed": seed,
         "duration_s": steps * DT_S,
         "steps": steps,

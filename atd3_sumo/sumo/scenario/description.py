@@ -183,7 +183,7 @@ class Scenario:
 
     @property
     def policy_path(self) -> Path | None:
-        """Absolute path of :attr:`policy`, or None."""
+        """Absolute path of :attr:`policy` (the file may be missing), or None."""
         return None if self.policy is None else (self.directory / self.policy).resolve()
 
     def with_zones(self, zones) -> Scenario:
@@ -280,7 +280,7 @@ def check_scenario(s: Scenario) -> None:
         raise ScenarioError(f"{where}: vtypes must define {sorted(missing)}")
     if not 0.0 <= s.learned_share <= 1.0:
         raise ScenarioError(f"{where}: learned_share {s.learned_share} is outside [0, 1]")
-    check_policy(s.policy, s.directory, where)
+    check_policy(s.policy, where)
     for r, spec in s.routes.items():
         if not isinstance(spec, dict) or not spec.get("edges"):
             raise ScenarioError(f"{where}: route {r!r} needs a non-empty 'edges' list")
@@ -302,16 +302,11 @@ def check_scenario(s: Scenario) -> None:
         raise ScenarioError(f"{where}: no demand (flows, initial_vehicles or replay)")
 
 
-def check_policy(policy, directory: Path, where: str) -> None:
-    """A scenario's or an overlay's ``policy`` names an existing file (relative to
-    ``directory``)."""
-    if policy is None:
-        return
-    if not isinstance(policy, str) or not policy:
+def check_policy(policy, where: str) -> None:
+    """A scenario's or an overlay's ``policy`` is a path, if given (whether the file exists
+    is asked where it is used: ``--policy`` may stand in for a missing one)."""
+    if policy is not None and (not isinstance(policy, str) or not policy):
         raise ScenarioError(f"{where}: policy must be a path (a string), got {policy!r}")
-    if not (Path(directory) / policy).is_file():
-        raise ScenarioError(f"{where}: policy {policy!r} names no file (it is read relative "
-                            f"to {directory})")
 
 
 def check_layout_items(s: Scenario, where: str) -> None:

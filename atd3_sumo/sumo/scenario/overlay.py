@@ -65,10 +65,15 @@ def read_overlay(path: str | Path) -> dict:
     if unknown:
         raise ScenarioError(f"overlay {p}: unknown keys {sorted(unknown)} (known: "
                             f"{list(OVERLAY_KEYS)})")
-    check_policy(raw.get("policy"), p.parent, f"overlay {p}")
-    if raw.get("policy") is not None:  # absolute from here on: the overlay's folder is known
-        raw = {**raw, "policy": str((p.parent / raw["policy"]).resolve())}
+    check_policy(raw.get("policy"), f"overlay {p}")
     return raw
+
+
+def named_policy(path: str | Path, raw: dict) -> Path | None:
+    """The policy file the overlay at ``path`` (``raw``: its JSON object) names, resolved
+    against the overlay's folder (the file may be missing); None where it names none."""
+    named = raw.get("policy")
+    return None if named is None else (Path(path).parent / named).resolve()
 
 
 def apply_overlay(scenario: Scenario, raw: dict, where: str) -> Scenario:
@@ -111,7 +116,7 @@ def apply_overlay(scenario: Scenario, raw: dict, where: str) -> Scenario:
         else:
             placed[key].append(entry)
     laid = replace(laid, zones=tuple(placed["zones"]), ad_segments=tuple(placed["ad_segments"]),
-                   hotspot=placed["hotspot"], policy=raw.get("policy"))
+                   hotspot=placed["hotspot"])
     check_layout_items(laid, where)
     check_chainages(laid, corridor.total_m)
     return laid

@@ -21,12 +21,17 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from atd3_sumo.shipped import NETWORKS_DIR
 from atd3_sumo.sumo.scenario.description import Scenario, ScenarioError
-from atd3_sumo.sumo.scenario.overlay import apply_overlay, bare_scenario, read_overlay
+from atd3_sumo.sumo.scenario.overlay import (
+    apply_overlay,
+    bare_scenario,
+    named_policy,
+    read_overlay,
+)
 from atd3_sumo.sumo.scenario.sumocfg import (
     RouteScan,
     SumoConfig,
@@ -93,6 +98,10 @@ class ScenarioFiles:
                                f"SUMO configuration {self.config}")
         if overlay is not None:
             layout = apply_overlay(layout, overlay, f"overlay {self.overlay}")
+            policy = named_policy(self.overlay, overlay)
+            if policy is not None:  # a path of this machine: kept out of what a bundle carries
+                layout = replace(layout, policy=str(policy))
+                overlay = {k: v for k, v in overlay.items() if k != "policy"}
         return SumoScenario(self, config, routes, overlay, layout)
 
 
@@ -110,7 +119,8 @@ class SumoScenario:
     """What its route and additional files define (vTypes, marked vehicles, car-following
     settings)."""
     overlay: dict | None
-    """The overlay's JSON object; None: no zones, ads or hotspot."""
+    """The overlay's JSON object, less the policy it may name (that is ``layout.policy``, a
+    path of this machine); None: no zones, ads or hotspot."""
     layout: Scenario
     """Its network with the overlay's corridor, zones, ads and hotspot (an unbounded
     ``duration_s``: a run sets its own)."""
