@@ -37,6 +37,7 @@ from atd3_sumo.sumo.outputs.headways import (
     ks_distance,
     plot_headways,
 )
+from atd3_sumo.sumo.scenario.description import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "policies" / "atd3_ngsim.pt"
@@ -59,8 +60,6 @@ class Site:
     """Splits whose drivers are the reference."""
     speed_range_mps: tuple[float, float]
     """Follower speeds sampled, m/s."""
-    policy: Path
-    """Default policy of the learned drivers (one whose envelope covers the site's speeds)."""
     json_name: str
     """Default name of the JSON report under runs/."""
     figure_name: str
@@ -69,12 +68,11 @@ class Site:
 
 SITES = {
     "highway": Site(ROOT / "networks" / "highway" / "highway.sumocfg", "I-80",
-                    "NGSIM I-80 training drivers", "NGSIM", ("train",), (5.0, 15.0), SHIPPED,
+                    "NGSIM I-80 training drivers", "NGSIM", ("train",), (5.0, 15.0),
                     "headways.json", "headways.png"),
     "motorway": Site(ROOT / "networks" / "motorway" / "motorway.sumocfg", "OpenACC motorway",
                      "OpenACC motorway drivers", "OpenACC", ("train", "validation", "test"),
-                     (20.0, 40.0), ROOT / "policies" / "atd3_ngsim_openacc.pt",
-                     "headways_motorway.json", "headways_motorway.png"),
+                     (20.0, 40.0), "headways_motorway.json", "headways_motorway.png"),
 }
 
 
@@ -113,8 +111,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="scenario and recorded drivers (default: highway against NGSIM I-80)")
     ap.add_argument("--cache", type=Path, help="episode cache (default: data/cache)")
     ap.add_argument("--policy", type=Path, help="policy of the learned drivers (default: "
-                    "the shipped one for the highway, the NGSIM + OpenACC one for the "
-                    "motorway)")
+                    "the one the scenario names, the NGSIM + OpenACC one for the motorway; "
+                    "else the shipped one)")
     ap.add_argument("--population", type=Path, help="a driver-conditioned policy: adds its "
                     "population and its unknown driver as two more sources")
     ap.add_argument("--duration", type=float, default=900.0, help="simulated s (default 900)")
@@ -126,7 +124,8 @@ def main(argv: list[str] | None = None) -> None:
                     "(docs/figures/headways_motorway.png)")
     args = ap.parse_args(argv)
     site = SITES[args.site]
-    args.policy = args.policy or site.policy
+    # the policy the scenario names (the motorway's covers its speeds), else the default
+    args.policy = args.policy or load_scenario(site.sumocfg.parent).policy_path or SHIPPED
     args.json = args.json or ROOT / "runs" / site.json_name
     args.figure = args.figure or ROOT / "docs" / "figures" / site.figure_name
 
