@@ -166,9 +166,9 @@ class Scenario:
     """Factor on every flow's rate (1.2 = 20 % more vehicles per hour); placed vehicles
     are not scaled."""
     policy: str | None = None
-    """The policy file its learned drivers default to (``--policy`` wins), relative to
-    ``directory`` (the shipped motorway names the NGSIM + OpenACC file); None: the shipped
-    default."""
+    """The policy file its learned drivers default to (``--policy`` wins): relative to
+    ``directory`` as a scenario.json gives it, absolute as read from an overlay (the shipped
+    motorway names the NGSIM + OpenACC file); None: the shipped default."""
 
     def __post_init__(self):
         if not (isinstance(self.demand_scale, (int, float)) and self.demand_scale > 0
