@@ -45,6 +45,7 @@ from atd3_sumo.sumo.outputs.following_conflicts import FollowingConflicts
 from atd3_sumo.sumo.outputs.safety_events import COLLISION_COLUMNS, emergency_braking_warnings
 from atd3_sumo.sumo.outputs.ssm import read_ssm_conflicts, ssm_summary
 from atd3_sumo.sumo.outputs.tables import CsvToParquet
+from atd3_sumo.sumo.outputs.time_space import write_run_time_space
 from atd3_sumo.sumo.scenario.description import LEARNED_TYPE, Scenario, write_demand
 from atd3_sumo.sumo.scenario.geometry import Corridor
 from atd3_sumo.sumo.scenario.scenario_files import ScenarioFiles, SumoScenario
@@ -205,8 +206,8 @@ def run_scenario(scenario: Scenario, policy: Policy, out_dir: str | Path,
                  cfg: RunConfig | None = None, hook: StepHook | None = None,
                  gui: bool = False) -> dict:
     """Run, write traces.parquet, fcd.parquet, ssm.xml, ssm_conflicts.csv, collisions.xml,
-    collisions.csv, learned_vehicles.csv and summary.json into ``out_dir``; returns the
-    summary. SIGINT/SIGTERM end the run after the current step; the summary then says
+    collisions.csv, learned_vehicles.csv, summary.json and time_space.png into ``out_dir``;
+    returns the summary. SIGINT/SIGTERM end the run after the current step; the summary then says
     ``"interrupted": true``. ``gui``: watch it in sumo-gui (not with a hook, which drives
     libsumo itself)."""
     if gui and hook is not None:
@@ -342,6 +343,7 @@ def _run(setup, scenario: Scenario, policy: Policy, out_dir, cfg: RunConfig,
             summary = {**head, **_simulate(setup(staging), scenario, policy, staging, cfg,
                                            hook, stop), **tail}
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        write_run_time_space(staging, scenario)  # time_space.png, where it has a corridor
         _replace_dir(staging, out_dir)
     finally:
         if staging.exists():
