@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -354,39 +356,75 @@ def test_gui_command_and_its_errors(monkeypatch, tmp_path):
     assert not out.exists()
 
 
-@pytest.mark.sumo
-def test_api_through_traci_gives_libsumos_traces(ramps, policy):
-    """The sumo-gui path drives SUMO through TraCI: with the plain sumo binary the same
-    loop gives the same traces as through libsumo (colouring on, as in sumo-gui)."""
+def drive_ramps(sumo, cfg, policy, label=None):
+    """LearnedDrivers on the ramps for 30 s through the handle ``sumo`` (the module that
+    starts SUMO; ``label``: drive the labelled traci Connection it opens instead), colouring
+    on, as in sumo-gui; returns (traces, the handle driven)."""
     from functools import partial
 
+    from atd3_sumo import LearnedDrivers
+
+    start = [sumo_binary("sumo"), "-c", str(cfg), "--end", "30", "--no-step-log", "true"]
+    if label is None:
+        sumo.start(start)
+        handle = sumo
+    else:
+        sumo.start(start, label=label)
+        handle = sumo.getConnection(label)
+    try:
+        drivers = LearnedDrivers(policy, vtypes=["car"], seed=7, sumo=handle,
+                                 colour=partial(attention_colours, history_steps=10))
+        while handle.simulation.getTime() < 30.0 - 1e-9:
+            handle.simulationStep()
+            drivers.step()
+        if label is not None or sumo.__name__ == "traci":
+            vid = drivers.controller.vehicles[0]
+            assert handle.vehicle.getColor(vid) in {*attention_colours(
+                np.linspace(0, math.log(10), 200), 10), SUMO_DRIVEN_RGBA}
+        subscribed = {vid: handle.vehicle.getSubscriptionResults(vid)
+                      for vid in drivers.controller.vehicles}
+        drivers.close()
+    finally:
+        handle.close()
+    return drivers.traces(), subscribed
+
+
+@pytest.mark.sumo
+def test_every_handle_a_sumo_user_holds_gives_libsumos_traces(ramps, policy, policy_path,
+                                                             tmp_path):
+    """libsumo, the traci module over the socket (the sumo-gui path), a labelled traci
+    Connection (sumo-rl's, a second client's) and the traci module under LIBSUMO_AS_TRACI
+    (its own process: the variable is read when traci is first imported) drive the same
+    loop to the same traces; over the socket each learned vehicle is read through one
+    subscription, in process through none."""
     import libsumo
     import traci
 
     from atd3_sumo.sumo.control.controller import OBSERVED_VARS
-    from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 
-    traces = {}
-    for name, sumo in (("libsumo", libsumo), ("traci", traci)):
-        sumo.start([sumo_binary("sumo"), "-c", str(ramps), "--end", "30", "--no-step-log",
-                    "true"])
-        try:
-            drivers = LearnedDrivers(policy, vtypes=["car"], seed=7, sumo=sumo,
-                                     colour=partial(attention_colours, history_steps=10))
-            while sumo.simulation.getTime() < 30.0 - 1e-9:
-                sumo.simulationStep()
-                drivers.step()
-            if name == "traci":
-                vid = drivers.controller.vehicles[0]
-                # read through one subscription per learned vehicle, not a call per value
-                assert set(sumo.vehicle.getSubscriptionResults(vid)) == set(OBSERVED_VARS)
-                assert sumo.vehicle.getColor(vid) in {*attention_colours(
-                    np.linspace(0, math.log(10), 200), 10), SUMO_DRIVEN_RGBA}
-        finally:
-            sumo.close()
-        traces[name] = drivers.traces()
+    traces, subscribed = {}, {}
+    for name, sumo, label in (("libsumo", libsumo, None), ("traci", traci, None),
+                              ("connection", traci, "atd3-test")):
+        traces[name], subscribed[name] = drive_ramps(sumo, ramps, policy, label)
+    out = tmp_path / "as_traci.parquet"
+    script = (f"import sys, importlib.util, traci; from atd3_sumo import load_policy\n"
+              f"spec = importlib.util.spec_from_file_location('t', {__file__!r})\n"
+              f"t = importlib.util.module_from_spec(spec); spec.loader.exec_module(t)\n"
+              f"assert traci.isLibsumo()\n"
+              f"tr, sub = t.drive_ramps(traci, {str(ramps)!r}, load_policy({str(policy_path)!r}))\n"
+              f"assert not any(sub.values()), sub\n"
+              f"tr.to_parquet({str(out)!r})\n")
+    env = {**os.environ, "LIBSUMO_AS_TRACI": "quiet"}
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                          text=True, cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr[-3000:]
+    traces["libsumo_as_traci"] = pd.read_parquet(out)
     assert len(traces["libsumo"]) > 100
-    pd.testing.assert_frame_equal(traces["libsumo"], traces["traci"])
+    for name in ("traci", "connection", "libsumo_as_traci"):
+        pd.testing.assert_frame_equal(traces["libsumo"], traces[name], obj=name)
+    for name in ("traci", "connection"):
+        assert all(set(r) == set(OBSERVED_VARS) for r in subscribed[name].values())
+    assert not any(subscribed["libsumo"].values())
 
 
 @pytest.mark.sumo

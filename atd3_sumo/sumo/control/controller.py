@@ -60,9 +60,10 @@ lane speed set by the user's own code binds learned drivers as it binds SUMO's (
 scenarios' zones act through speed-factor caps and the zone fail-safe instead, never lane
 speeds).
 
-Every libsumo call goes through ``sumo``, the module driving the simulation: libsumo, or
-traci for a run watched in sumo-gui (the two share one API). Through traci, where every
-call is a round trip to SUMO, each learned vehicle is subscribed at registration to what
+Every libsumo call goes through ``sumo``, the handle on the simulation
+(:mod:`atd3_sumo.sumo.handle`): libsumo, traci (over the socket, as a run watched in
+sumo-gui, or under LIBSUMO_AS_TRACI) or a traci Connection (one API). Over the socket,
+where every call is a round trip to SUMO, each learned vehicle is subscribed at registration to what
 the observe phase reads of it (speed, lane, lane position, allowed speed, leader), so a step
 reads them all in one round trip.
 """
@@ -90,6 +91,7 @@ from atd3_sumo.sumo.control.right_of_way import (
     stops_at_signal,
     yield_reach_m,
 )
+from atd3_sumo.sumo.handle import round_trips, traci_exception
 from atd3_sumo.sumo.scenario.description import Scenario
 from atd3_sumo.sumo.scenario.geometry import Corridor
 from atd3_sumo.sumo.scenario.zones import ZoneSpeedCaps, in_zone, zone_speed_limit_mps
@@ -168,7 +170,8 @@ class LearnedDriverController:
         """(vehicle, signal, link index, time s, who drove: 'learned' or 'sumo') of every
         learned vehicle's passage of a stop line on red."""
         self._has_signals = sumo.trafficlight.getIDCount() > 0
-        self._subscribes = sumo.__name__.split(".")[0] == "traci"  # round trips to avoid
+        self._subscribes = round_trips(sumo)  # then read a step in one round trip
+        self._error = traci_exception(sumo)
         self._time_s = math.nan  # of the step being made
         self._interval_s = self.dt_s  # until the next step
         self._lane_path: dict[str, tuple] = {}  # internal lane -> it and its internal successors
@@ -281,7 +284,7 @@ class LearnedDriverController:
             if self.learned_mode[s]:
                 try:
                     v.setSpeedMode(vid, int(self.own_speed_mode[s]))
-                except self.sumo.TraCIException:  # left the simulation since the last step
+                except self._error:  # left the simulation since the last step
                     pass
                 self.learned_mode[s] = False
 
@@ -360,7 +363,6 @@ class LearnedDriverController:
 
     def _observe(self) -> dict:
         """Read every learned vehicle and push the new observations into the windows."""
-        sumo = self.sumo
         ids, slots = self._order_arrays()
         n = len(ids)
         speed, pos, allowed = np.empty(n), np.empty(n), np.empty(n)
@@ -381,7 +383,7 @@ class LearnedDriverController:
                 pos[i] = get_pos(vid)
                 allowed[i] = get_allowed(vid)
                 lead = get_leader(vid, look)
-            except sumo.TraCIException:  # removed by SUMO or a user since the last step
+            except self._error:  # removed by SUMO or a user since the last step
                 keep[i] = False
                 self.faults["vanished_vehicles"] += 1
                 self.forget(vid)
@@ -391,7 +393,7 @@ class LearnedDriverController:
             if lead and lead[0]:
                 try:
                     leader_speed[i] = get_speed(lead[0])
-                except sumo.TraCIException:
+                except self._error:
                     self.faults["leader_vanished"] += 1
                     continue
                 leader[i], dist[i] = lead[0], lead[1]

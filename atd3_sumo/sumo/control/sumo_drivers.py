@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 from atd3_sumo.sumo.control.distraction import GLANCE_AWARENESS, GlanceProcess
+from atd3_sumo.sumo.handle import traci_exception
 from atd3_sumo.sumo.scenario.description import Scenario
 from atd3_sumo.sumo.scenario.geometry import Corridor
 from atd3_sumo.sumo.scenario.zones import ZoneSpeedCaps
@@ -29,6 +30,7 @@ class SumoDriverEffects:
     def __init__(self, scenario: Scenario, corridor: Corridor, caps: ZoneSpeedCaps,
                  dt_s: float, seed: int, sumo=None):
         self.sumo = caps.sumo if sumo is None else sumo
+        self._error = traci_exception(self.sumo)
         self.corridor = corridor
         self.caps = caps
         self.glances = GlanceProcess(scenario.ad_segments, dt_s, seed)
@@ -58,9 +60,9 @@ class SumoDriverEffects:
 
     def step(self) -> None:
         """Update every SUMO-driven vehicle on the scanned edges."""
-        libsumo = self.sumo
-        v = libsumo.vehicle
-        present = {vid for edge in self.edges for vid in libsumo.edge.getLastStepVehicleIDs(edge)
+        sumo = self.sumo
+        v = sumo.vehicle
+        present = {vid for edge in self.edges for vid in sumo.edge.getLastStepVehicleIDs(edge)
                    if vid in self._sumo_ids}
         order = sorted(present | self._seen)
         # NaN for a vehicle that left the scanned edges: released
@@ -75,7 +77,7 @@ class SumoDriverEffects:
                     v.setParameter(vid, AWARENESS_PARAM,
                                    str(GLANCE_AWARENESS if glancing else 1.0))
                     self._aware[vid] = not glancing
-            except libsumo.TraCIException:  # arrived during the step
+            except self._error:  # arrived during the step
                 self.forget(vid)
                 continue
         self._seen = present

@@ -53,6 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from atd3_sumo.physics import following_ttc_drac, merge_ttc_drac
+from atd3_sumo.sumo.handle import traci_exception
 
 FOLLOWING, MERGING, LANE_CHANGE = "following", "merging", "lane_change"
 """Encounter types (the ``encounter_type`` column)."""
@@ -152,7 +153,7 @@ class FollowingConflicts:
                                   dict[str, float]]:
         """This step's pairs (follower, leader, bumper gap m, type) within range, the pairs
         approaching a merge (see :func:`_merge_pairs`), and every vehicle's speed, m/s."""
-        sumo, vehicle = self.sumo, self.sumo.vehicle
+        vehicle, error = self.sumo.vehicle, traci_exception(self.sumo)
         before, now = self._vehicles, {}
         speed: dict[str, float] = {}
         changed: dict[str, str] = {}  # vehicle that changed lane this step -> its type
@@ -177,7 +178,7 @@ class FollowingConflicts:
                 if lead and lead[0]:
                     seen.append((vid, lead[0], lead[1]))
                 self._approach(vid, lane, info, now[vid][2], approaching)
-            except sumo.TraCIException:  # removed since getIDList: nothing of it this step
+            except error:  # removed since getIDList: nothing of it this step
                 speed.pop(vid, None)
                 now.pop(vid, None)
         self._vehicles = now  # nothing kept of vehicles gone
