@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "atd3_sumo.cli.learn_cmd",
     "atd3_sumo.cli.benchmark_cmd",
     "atd3_sumo.cli.sumo_cmd",
+    "atd3_sumo.cli.time_space_cmd",
 )
 SUMO_ERRORS = ("TraCIException", "FatalTraCIError")
 """libsumo's exception types, matched by name so that libsumo is not imported here."""

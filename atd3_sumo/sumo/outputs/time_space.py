@@ -88,8 +88,9 @@ class Grid:
             i = np.floor((t - self.t0_s) / self.dt_s)
             j = np.floor(x / self.dx_m)
             # the upper end of each axis belongs to its last cell
-            i = np.where(i == self.nt, self.nt - 1, i)
-            j = np.where(j == self.nx, self.nx - 1, j)
+            i = np.where((i == self.nt) & (t <= self.t0_s + self.nt * self.dt_s),
+                         self.nt - 1, i)
+            j = np.where((j == self.nx) & (x <= self.nx * self.dx_m), self.nx - 1, j)
             inside = (i >= 0) & (i < self.nt) & (j >= 0) & (j < self.nx)
         out = np.full(t.shape, -1, dtype=np.int64)
         out[inside] = i[inside].astype(np.int64) * self.nx + j[inside].astype(np.int64)
