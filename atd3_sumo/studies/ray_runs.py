@@ -10,6 +10,10 @@ place), so an interrupted or partly failed study keeps every run that finished a
 next invocation runs only what is missing. A failed run is reported with its error; the
 others go on.
 
+If the Ray node the driver runs on dies (its raylet, or the dashboard agent it is
+fate-shared with), nothing more can run: :class:`RayNodeLost` says in one line how many
+runs finished, that they are kept, and that the same command resumes.
+
 A task returns a dict; one with ``"complete": False`` (a run cut short, e.g. stopped by a
 signal inside its worker) is never cached and is reported as failed, so that the next
 invocation runs it again.
@@ -44,6 +48,10 @@ def require_ray():
         raise RuntimeError(f"studies run their SUMO runs on Ray, which is not installed: "
                            f"{RAY_HINT}") from exc
     return ray
+
+
+class RayNodeLost(RuntimeError):
+    """The Ray node this process drives died mid-study; the finished runs are cached."""
 
 
 @dataclass(frozen=True)
@@ -186,6 +194,7 @@ def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, sh
         outcomes[key] = _outcome(ray, ref, key, cache)
         bar.update()
 
+    node_lost = (ray.exceptions.LocalRayletDiedError, ray.exceptions.RaySystemError)
     try:
         # max_retries covers system failures only (a dead worker or node); an exception
         # raised by the run is deterministic, so retrying it would only repeat it
@@ -215,6 +224,12 @@ def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, sh
         for ref in pending:
             ray.cancel(ref, force=True)
         raise
+    except node_lost as exc:
+        finished = sum(o.result is not None for o in outcomes.values())
+        raise RayNodeLost(
+            f"the Ray node of this study died ({_error_text(exc)}); the {finished} run(s) "
+            f"that finished now ({len(list(cache.directory.glob('*.json')))} in all) are "
+            f"kept in {cache.directory}: run the same command again to resume") from None
     finally:
         bar.close()
     return outcomes
@@ -224,6 +239,8 @@ def _outcome(ray, ref, key: str, cache: ResultCache) -> Outcome:
     """A finished task's outcome; a complete result is cached at once."""
     try:
         result = ray.get(ref)
+    except (ray.exceptions.LocalRayletDiedError, ray.exceptions.RaySystemError):
+        raise  # the node is gone, not this run: nothing more runs
     except ray.exceptions.RayError as exc:  # the task raised, or its process died past retries
         return Outcome(key, None, error=_error_text(exc))
     if result.get("complete") is False:

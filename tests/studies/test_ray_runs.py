@@ -1,6 +1,7 @@
 """Runs as Ray tasks (atd3_sumo.studies.ray_runs) on a real Ray: truncated results are not
 cached, only dead workers are retried, worker output reaches the driver, a task can have a
-process of its own, and a two-node cluster gives the results of a local Ray."""
+process of its own, a node that dies is said in one line that keeps the finished runs, and
+a two-node cluster gives the results of a local Ray."""
 
 from __future__ import annotations
 
@@ -13,7 +14,13 @@ from pathlib import Path
 
 import pytest
 
-from atd3_sumo.studies.ray_runs import TRUNCATED, ParallelConfig, ResultCache, run_all
+from atd3_sumo.studies.ray_runs import (
+    TRUNCATED,
+    ParallelConfig,
+    RayNodeLost,
+    ResultCache,
+    run_all,
+)
 from tests.ray_cluster import WORKER_ENV, two_node_cluster
 
 pytest.importorskip("ray")
@@ -61,6 +68,27 @@ def square(x: int, pause_s: float) -> dict:
     time.sleep(pause_s)
     ctx = ray.get_runtime_context()
     return {"x": x, "square": x * x, "node": ctx.get_node_id(), "pid": os.getpid()}
+
+
+def kill_node_agent(pause_s: float) -> dict:
+    """Kills the dashboard agent of this worker's node (its raylet's other child), which the
+    raylet is fate-shared with: the node dies."""
+    time.sleep(pause_s)
+    raylet = os.getppid()
+    for proc in Path("/proc").iterdir():
+        try:
+            stat = (proc / "stat").read_text()
+            cmd = (proc / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.rpartition(")")[2].split()[1]) == raylet and b"DashboardAgent" in cmd:
+            os.kill(int(proc.name), signal.SIGKILL)
+    time.sleep(120.0)
+    return {}
+
+
+def square_or_kill(kind: str, **kw) -> dict:
+    return kill_node_agent(**kw) if kind == "kill" else square(**kw)
 
 
 def _cfg(**kw) -> ParallelConfig:
@@ -142,6 +170,18 @@ def test_fresh_process_runs_every_task_in_a_worker_of_its_own(tmp_path):
     reused = run_all(square, jobs, ResultCache(tmp_path / "reused"), _cfg(workers=1))
     assert len({o.result["pid"] for o in reused}) == 1  # one worker, one process
     assert _pure(fresh) == _pure(reused)
+
+
+def test_a_dead_node_says_in_one_line_that_the_finished_runs_are_kept(tmp_path):
+    jobs = {f"j{x}": {"kind": "square", "x": x, "pause_s": 0.2} for x in range(3)}
+    jobs["kill"] = {"kind": "kill", "pause_s": 2.0}
+    cache = ResultCache(tmp_path / "runs")
+    with pytest.raises(RayNodeLost) as lost:
+        run_all(square_or_kill, jobs, cache, _cfg(workers=2))
+    said = str(lost.value)
+    assert "\n" not in said and said.startswith("the Ray node of this study died")
+    assert f"kept in {cache.directory}: run the same command again to resume" in said
+    assert sorted(p.stem for p in cache.directory.glob("*.json")) == ["j0", "j1", "j2"]
 
 
 def test_a_two_node_cluster_gives_the_local_results(tmp_path):
