@@ -210,6 +210,8 @@ class TimeSpace:
     """(nt, nx) mean attention entropy of the learned vehicles, nats (NaN: none)."""
     history_steps: int | None
     """T of the traces (the entropy of a uniform β is ln T)."""
+    length_m: float
+    """Length of the corridor, m (the last cells may reach beyond it)."""
 
 
 def time_space_of(fcd_path: Path, traces_path: Path, edge_start_m: dict, length_m: float,
@@ -230,7 +232,8 @@ def time_space_of(fcd_path: Path, traces_path: Path, edge_start_m: dict, length_
                   b.column("vehicle_speed").to_numpy(zero_copy_only=False))
     for b in _batches(traces_path, _TRACE_COLUMNS):
         entropy.add(*(b.column(c).to_numpy(zero_copy_only=False) for c in _TRACE_COLUMNS))
-    return TimeSpace(grid, speed.mean(), entropy.mean(), _history_steps(traces_path))
+    return TimeSpace(grid, speed.mean(), entropy.mean(), _history_steps(traces_path),
+                     float(length_m))
 
 
 def plot_time_space(ts: TimeSpace, scenario: Scenario, path: Path, title: str) -> Path:
@@ -265,6 +268,7 @@ def plot_time_space(ts: TimeSpace, scenario: Scenario, path: Path, title: str) -
             ax.text(0.5, 0.5, "no vehicle on the corridor", transform=ax.transAxes,
                     ha="center", va="center", color="0.3")
     axes[1].set_xlabel("time, s")
+    axes[1].set_ylim(0.0, ts.length_m)
     handles = _mark_layout(axes, scenario)
     handles.append(Line2D([], [], color="0.93", lw=6, label="grey: no vehicle"))
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
