@@ -98,6 +98,18 @@ def test_the_old_scenario_module_forwards_its_names():
         from atd3_sumo.sumo.scenario import Nope  # noqa: F401
 
 
+@pytest.mark.sumo
+def test_the_documented_control_loop_runs_as_it_is():
+    """docs/sumo_runs.md's own-loop script, on the top-level names, from the repository."""
+    text = (ROOT / "docs" / "sumo_runs.md").read_text()
+    loop = text[text.index("## In your own control loop"):]
+    script = re.search(r"```python\n(.*?)```", loop, re.S)[1]
+    done = _python(script)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "collisions involving them" in done.stdout
+    assert "DeprecationWarning" not in done.stderr
+
+
 def test_the_version_is_one_and_the_changelog_says_what_changed():
     version = re.search(r'^version = "(.+)"$', (ROOT / "pyproject.toml").read_text(), re.M)
     assert version[1] == atd3_sumo.__version__
