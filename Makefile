@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# CPU build of torch first: a plain "torch" requirement pulls a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev,study]'
+	$(PY) -m pip install --quiet -e '.[dev,study,sumo-rl]'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -1,0 +1,1 @@
+"""Learned drivers inside other projects' SUMO environments (sumo-rl's signal control)."""
