@@ -445,7 +445,8 @@ def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: s
     warm_jobs = {warm_keys[(d, share, seed)]: {
         "overlay": overlays[None], "demand_scale": d, "code": code,
         "run_cfg": RunConfig(seed=seed, share=share, duration_s=cfg.warmup_s, progress=False,
-                             ssm=None, drivers=cfg.drivers)} for d, share, seed in starts}
+                             ssm=None, drivers=cfg.drivers, time_space=False)}
+        for d, share, seed in starts}
     states, results = ResultCache(out_dir / "states"), ResultCache(out_dir / "runs")
     run_keys = {spec: run_key(spec, cfg, overlays[spec.offset_s], sites,
                               warm_keys[spec.start], policy_digest, code) for spec in specs}
@@ -459,7 +460,7 @@ def placement_study(scenario: ScenarioFiles, policy_path: str | Path, out_dir: s
                                            desc="warm-ups", fresh_process=True),
                         strict=True))
         run_cfg = RunConfig(duration_s=cfg.settle_s + cfg.measured_s, progress=False,
-                            ssm=cfg.run_ssm(), drivers=cfg.drivers)
+                            ssm=cfg.run_ssm(), drivers=cfg.drivers, time_space=False)
         jobs = {}
         for spec in specs:
             w = warm[warm_keys[spec.start]]

@@ -154,6 +154,7 @@ def test_every_placement_starts_from_the_seeds_saved_state(kept):
     first = {}
     for r in runs[runs["seed"] == 0].itertuples():
         fcd = pd.read_parquet(kept.out_dir / "runs" / r.key / "fcd.parquet")
+        assert not (kept.out_dir / "runs" / r.key / "time_space.png").exists()  # none drawn
         assert fcd["timestep_time"].min() == pytest.approx(SMALL.warmup_s)
         assert set(fcd["vehicle_lane"].str.rsplit("_", n=1).str[0]) <= {"b_c", ":c_0"}
         first[r.placement] = fcd.set_index(["timestep_time", "vehicle_id"])["vehicle_pos"]

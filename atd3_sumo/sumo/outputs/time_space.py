@@ -37,6 +37,8 @@ MAX_CHAINAGE_BINS = 400
 """At most this many cells along the corridor (a longer one gets longer cells)."""
 BATCH_ROWS = 1 << 16
 """Rows read at a time."""
+NO_VEHICLE_RGBA = (0.93, 0.93, 0.93, 1.0)
+"""Colour of a cell where no vehicle was."""
 _FCD_COLUMNS = ["timestep_time", "vehicle_edge", "vehicle_pos", "vehicle_speed"]
 _TRACE_COLUMNS = ["time_s", "chainage_m", "attention_entropy"]
 
@@ -238,6 +240,9 @@ def time_space_of(fcd_path: Path, traces_path: Path, edge_start_m: dict, length_
 
 def plot_time_space(ts: TimeSpace, scenario: Scenario, path: Path, title: str) -> Path:
     """Draw the two panels with the zones, ad segments and hotspot marked."""
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
     from matplotlib.lines import Line2D
 
     from atd3_sumo.figures import new_figure, save_png
@@ -257,11 +262,17 @@ def plot_time_space(ts: TimeSpace, scenario: Scenario, path: Path, title: str) -
          + (f" (uniform β: ln {ts.history_steps} = {math.log(ts.history_steps):.2f})"
             if ts.history_steps else ""),
          "learned vehicles' attention entropy (traces)")]
-    for ax, values, cmap, (lo, hi), label, what in panels:
-        image = ax.imshow(values.T, origin="lower", aspect="auto", extent=extent,
-                          cmap=cmap, vmin=lo, vmax=hi, interpolation="nearest")
-        ax.set_facecolor("0.93")  # no vehicle in the cell
-        fig.colorbar(image, ax=ax, label=label, pad=0.01)
+    for ax, values, cmap_name, (lo, hi), label, what in panels:
+        if hi is None:
+            hi = float(np.nanmax(values)) if np.isfinite(values).any() else 1.0
+        norm = Normalize(lo, max(hi, lo + 1e-9))
+        cmap = colormaps[cmap_name].with_extremes(bad=NO_VEHICLE_RGBA)
+        # colours of 8 bits: matplotlib resamples them as they are, where a grid of floats
+        # costs it four float64 planes of the whole figure (~70 MB)
+        rgba = cmap(norm(np.ma.masked_invalid(values.T)), bytes=True)
+        ax.imshow(rgba, origin="lower", aspect="auto", extent=extent,
+                  interpolation="nearest")
+        fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label=label, pad=0.01)
         ax.set_ylabel("chainage along the corridor, m")
         ax.set_title(what, fontsize=10, loc="left")
         if not np.isfinite(values).any():
@@ -270,7 +281,7 @@ def plot_time_space(ts: TimeSpace, scenario: Scenario, path: Path, title: str) -
     axes[1].set_xlabel("time, s")
     axes[1].set_ylim(0.0, ts.length_m)
     handles = _mark_layout(axes, scenario)
-    handles.append(Line2D([], [], color="0.93", lw=6, label="grey: no vehicle"))
+    handles.append(Line2D([], [], color=NO_VEHICLE_RGBA, lw=6, label="grey: no vehicle"))
     fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
     fig.suptitle(title)
     return save_png(fig, path)

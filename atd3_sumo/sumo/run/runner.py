@@ -129,6 +129,9 @@ class RunConfig:
     """Who drives the learned vehicles of a driver-conditioned policy: 'population' (each
     draws a training driver, fixed by the seed and its id) or 'mean' (the unknown driver,
     one behaviour for all); a vehicle's or vType's ``atd3.driver`` parameter pins one."""
+    time_space: bool = True
+    """Draw ``time_space.png`` at the end, where the scenario or overlay names a corridor
+    (off for runs whose outputs are not kept, e.g. a study's)."""
 
     def __post_init__(self):
         if self.collision_action not in COLLISION_ACTIONS:
@@ -343,7 +346,8 @@ def _run(setup, scenario: Scenario, policy: Policy, out_dir, cfg: RunConfig,
             summary = {**head, **_simulate(setup(staging), scenario, policy, staging, cfg,
                                            hook, stop), **tail}
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        write_run_time_space(staging, scenario)  # time_space.png, where it has a corridor
+        if cfg.time_space:  # time_space.png, where the scenario names a corridor
+            write_run_time_space(staging, scenario)
         _replace_dir(staging, out_dir)
     finally:
         if staging.exists():
