@@ -20,7 +20,8 @@ against share 0, DQN against fixed time) with their t intervals and sign-flip p
         [--out runs/sumo_rl_signals]
 
 Writes ``runs.jsonl`` (one line per evaluated episode, as it goes), ``results.json`` and
-``results.md`` (the tables printed) to ``--out``, and the trained agent as ``dqn.zip``.
+``results.md`` (the tables printed) to ``--out``, and the trained agent as ``dqn.zip``
+(``--agent DQN.zip`` evaluates a saved one instead of training).
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ import numpy as np  # noqa: E402
 
 MEASURES = {"system_mean_waiting_time": "mean waiting time (s)",
             "system_total_stopped": "vehicles stopped"}
+GRIDLOCK_S = 60.0
+"""An episode whose vehicles' mean waiting time at its end exceeds this (s) is counted as
+gridlocked (sumo-rl turns SUMO's teleports off, so a blocked junction never clears)."""
 SUMO_RL = "sumo-rl (1 s, SUMO's drivers)"
 TRAIN_SEED0 = 1000
 
@@ -74,7 +78,8 @@ def train_dqn(net: dict, episode_s: int, steps: int, out: Path):
             return self.env.reset(seed=self.next_seed - 1, options=options)
 
     env = SeedPerEpisode(plain_env(net, episode_s, TRAIN_SEED0, fixed=False))
-    # the DQN settings of sumo-rl's single-intersection examples
+    # settings like those of sumo-rl's DQN examples: learn from the first decision, one
+    # update per decision, a small epsilon
     model = DQN("MlpPolicy", env, learning_rate=1e-3, learning_starts=0, train_freq=1,
                 target_update_interval=500, exploration_initial_eps=0.05,
                 exploration_final_eps=0.01, verbose=0, seed=0, device="cpu")
@@ -110,6 +115,7 @@ def episode(net: dict, episode_s: int, seed: int, share: float | None, model) ->
         done = terminated or truncated
     env.close()
     row = {m: float(np.mean([i[m] for i in infos])) for m in MEASURES}
+    row["final_waiting_time"] = float(infos[-1]["system_mean_waiting_time"])
     row["wall_s"] = time.perf_counter() - t0
     if share is not None:
         s = env.learned_episodes[-1].summary
@@ -157,6 +163,17 @@ def tables(rows: list[dict], shares: list[float], seeds: list[int]) -> str:
                 d = paired_difference(values(k, c, m), values(k, ref, m))
                 cells.append(f"{fmt(d)}, p {d.p:.3g}")
             out.append(f"| {c} | " + " | ".join(cells) + " |")
+    out += [f"\nper seed: mean waiting time (s); * = gridlocked (mean waiting time above "
+            f"{GRIDLOCK_S:g} s at the episode's end)\n",
+            "| condition | controller | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+            "|---|---|" + "---|" * len(seeds)]
+    for c in conds:
+        for k in ctrls:
+            by_seed = {r["seed"]: r for r in rows if r["controller"] == k and r["condition"] == c}
+            cells = [f"{by_seed[s]['system_mean_waiting_time']:.2f}"
+                     + ("*" if by_seed[s]["final_waiting_time"] > GRIDLOCK_S else "")
+                     if s in by_seed else "" for s in seeds]
+            out.append(f"| {c} | {k} | " + " | ".join(cells) + " |")
     learned = [r for r in rows if "learned_vehicles" in r]
     if learned:
         out += ["\nlearned drivers (sums over all episodes of a condition)\n",
@@ -183,6 +200,8 @@ def main(argv: list[str] | None = None) -> None:
                     help="DQN agent steps (one per delta_time = 5 simulated s)")
     ap.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.3, 1.0],
                     help="learned shares at 0.1-s steps; the first is the paired reference")
+    ap.add_argument("--agent", type=Path, default=None,
+                    help="a DQN agent saved by an earlier run (its dqn.zip) instead of training")
     ap.add_argument("--out", type=Path, default=Path("runs/sumo_rl_signals"))
     args = ap.parse_args(argv)
     import torch
@@ -194,9 +213,16 @@ def main(argv: list[str] | None = None) -> None:
     net = resco_network(args.network)
     seeds = list(range(args.seeds))
     t0 = time.perf_counter()
-    model, train_wall = train_dqn(net, args.episode_s, args.train_steps, args.out)
-    print(f"DQN trained: {args.train_steps} steps on {args.network} ({args.episode_s} s "
-          f"episodes, 1-s steps, SUMO's drivers) in {train_wall:.0f} s", flush=True)
+    if args.agent is None:
+        model, train_wall = train_dqn(net, args.episode_s, args.train_steps, args.out)
+        trained = (f"DQN {args.train_steps} steps on {args.network} ({args.episode_s} s "
+                   f"episodes, 1-s steps, SUMO's drivers) in {train_wall:.0f} s")
+    else:
+        from stable_baselines3 import DQN
+
+        model, train_wall = DQN.load(args.agent, device="cpu"), None
+        trained = f"DQN loaded from {args.agent}"
+    print(trained, flush=True)
     rows = []
     with open(args.out / "runs.jsonl", "w") as log:
         for seed in seeds:
@@ -209,13 +235,14 @@ def main(argv: list[str] | None = None) -> None:
                     log.flush()
                     print(json.dumps(row), flush=True)
     text = (f"{args.network}, {args.episode_s} s episodes from {net['begin_time']} s, seeds "
-            f"{seeds[0]}-{seeds[-1]}; DQN {args.train_steps} steps ({train_wall:.0f} s); "
+            f"{seeds[0]}-{seeds[-1]}; {trained}; "
             f"all in {time.perf_counter() - t0:.0f} s\n" + tables(rows, args.shares, seeds))
     print(text)
     (args.out / "results.md").write_text(text + "\n")
     (args.out / "results.json").write_text(json.dumps(
         {"network": args.network, "episode_s": args.episode_s, "seeds": seeds,
-         "train_steps": args.train_steps, "train_wall_s": train_wall, "shares": args.shares,
+         "agent": str(args.agent) if args.agent else None, "train_steps": args.train_steps,
+         "train_wall_s": train_wall, "shares": args.shares,
          "runs": rows}, indent=2) + "\n")
     print(f"results in {args.out}")
 
