@@ -37,6 +37,7 @@ _PUBLIC = {
     "SSMConfig": "atd3_sumo.sumo.run.runner",
     "run_scenario": "atd3_sumo.sumo.run.runner",
     "run_sumocfg": "atd3_sumo.sumo.run.runner",
+    "draw_time_space": "atd3_sumo.sumo.outputs.time_space",
     # the deceleration-zone placement study
     "StudyConfig": "atd3_sumo.studies.zone_placement",
     "placement_study": "atd3_sumo.studies.zone_placement",
@@ -50,6 +51,11 @@ _PUBLIC = {
     "CarFollowingReplayEnv": "atd3_sumo.envs.replay_env",
     "CarFollowingReplayVectorEnv": "atd3_sumo.envs.vector_env",
     "policy_from_sb3": "atd3_sumo.models.sb3_policy",
+    # sumo-rl's signal-control environments with learned drivers (the sumo-rl extra)
+    "learned_sumo_rl_env": "atd3_sumo.integrations.sumo_rl",
+    "learned_sumo_rl_parallel_env": "atd3_sumo.integrations.sumo_rl",
+    "learned_sumo_rl_aec_env": "atd3_sumo.integrations.sumo_rl",
+    "resco_network": "atd3_sumo.integrations.sumo_rl",
 }
 """Public name -> the module that defines it."""
 _RENAMED = {"SHIPPED_POLICY": "POLICY_PATH"}  # public name -> its name in its module
