@@ -76,6 +76,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-ssm", action="store_true", help="no conflicts measured (far less "
                    "memory in long congested runs with SUMO's device)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-time-space", action="store_true", help="draw no time_space.png at "
+                   "the end (`atd3-sumo time-space RUN_DIR` draws it later)")
     _envelope_option(p)
 
 
@@ -102,6 +104,7 @@ def _run_config(args):
     return RunConfig(seed=args.seed, share=args.share, duration_s=args.duration, csv=args.csv,
                      ssm=ssm,
                      progress=not args.no_progress, drivers=args.drivers,
+                     time_space=not args.no_time_space,
                      controller=ControllerConfig(envelope=args.envelope))
 
 

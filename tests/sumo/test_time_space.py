@@ -179,3 +179,9 @@ def test_a_configuration_without_overlay_has_no_corridor(policy_path, tmp_path, 
                  str(overlay), "--policy", str(policy_path), "--duration", "5",
                  "--no-progress", "--out", str(with_overlay)]) == 0
     assert _is_png(with_overlay / "time_space.png")
+    # --no-time-space: the same run, no diagram
+    without = tmp_path / "cfg_no_diagram"
+    assert main(["run", str(HIGHWAY_CFG), "--learned-vtype", "learned", "--overlay",
+                 str(overlay), "--policy", str(policy_path), "--duration", "5",
+                 "--no-progress", "--no-time-space", "--out", str(without)]) == 0
+    assert (without / "fcd.parquet").is_file() and not (without / "time_space.png").exists()
