@@ -53,8 +53,6 @@ MISSING_MESSAGE = f"sumo-rl is not installed: {INSTALL_COMMAND}"
 missing."""
 TIME_ARGS = ("delta_time", "yellow_time", "min_green", "num_seconds", "begin_time")
 """sumo-rl's arguments in whole simulated seconds."""
-_OUR_ARGS = ("policy", "share", "vtypes", "drivers", "drivers_seed", "episodes_dir",
-             "keep_traces", "ballistic", "controller_config")
 
 
 def _import_sumo_rl():
@@ -334,90 +332,56 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _kwargs(net_file, route_file, policy, share, vtypes, drivers, drivers_seed, episodes_dir,
-            keep_traces, ballistic, controller_config, sumo_rl_kwargs) -> dict:
-    clash = set(sumo_rl_kwargs) & {"net_file", "route_file", *_OUR_ARGS}
-    if clash:
-        raise TypeError(f"given twice: {sorted(clash)}")
-    return dict(net_file=str(net_file), route_file=str(route_file), policy=policy, share=share,
-                vtypes=tuple(vtypes), drivers=drivers, drivers_seed=drivers_seed,
-                episodes_dir=episodes_dir, keep_traces=keep_traces, ballistic=ballistic,
-                controller_config=controller_config, **sumo_rl_kwargs)
-
-
 def learned_sumo_rl_env(net_file: str | Path, route_file: str | Path, *,
-                        policy: Policy | str | Path | None = None, share: float | None = 0.3,
-                        vtypes: tuple[str, ...] = (), drivers: str = "population",
-                        drivers_seed: int | None = None,
-                        episodes_dir: str | Path | None = None, keep_traces: bool = True,
-                        ballistic: bool = True,
-                        controller_config: ControllerConfig | None = None,
-                        single_agent: bool = True, **sumo_rl_kwargs):
+                        single_agent: bool = True, **options):
     """sumo-rl's ``SumoEnvironment`` (a gymnasium env when ``single_agent``, else sumo-rl's
     dict multi-agent env) with learned drivers: a :class:`LearnedDriversSumoEnv`.
 
     ``net_file``, ``route_file``: the SUMO network and routes (e.g. from
-    :func:`resco_network`); ``policy``: a Policy or a policy file (default: the shipped
-    ``policies/atd3_ngsim.pt``); ``share``: the fraction of vehicles (0-1, drawn per
-    vehicle from ``drivers_seed`` and its id) that learned drivers drive, 1.0 = every
-    vehicle, 0 or None = none (SUMO's drivers at 0.1-s steps); ``vtypes``: vTypes whose
-    every vehicle is learned too; ``drivers``: 'population' (each learned vehicle one of the
-    policy's training drivers) or 'mean'; ``drivers_seed``: seeds the share draw and the
-    drivers (None: the episode's SUMO seed, 0 when it is 'random'); ``episodes_dir``: a
-    folder that gets ``episode_NNNN/`` (traces.parquet, summary.json, learned_vehicles.csv)
-    per episode; ``keep_traces``: keep each episode's traces in memory too (False for long
-    training runs); ``ballistic``: SUMO's ballistic position update, which the policy
-    learned (default; False leaves SUMO's Euler update and warns); ``controller_config``:
-    the controller's settings (envelope, fail-safes).
+    :func:`resco_network`). The learned drivers' options (keywords; their defaults are
+    those of ``LearnedDriversSumoEnv``): ``policy``: a Policy or a policy file (default:
+    the shipped ``policies/atd3_ngsim.pt``); ``share`` (default 0.3): the fraction of
+    vehicles (0-1, drawn per vehicle from ``drivers_seed`` and its id) that learned drivers
+    drive, 1.0 = every vehicle, 0 or None = none (SUMO's drivers at 0.1-s steps);
+    ``vtypes``: vTypes whose every vehicle is learned too; ``drivers``: 'population' (each
+    learned vehicle one of the policy's training drivers) or 'mean'; ``drivers_seed``: seeds
+    the share draw and the drivers (None: the episode's SUMO seed, 0 when it is 'random');
+    ``episodes_dir``: a folder that gets ``episode_NNNN/`` (traces.parquet, summary.json,
+    learned_vehicles.csv) per episode; ``keep_traces`` (default True): keep each episode's
+    traces in memory too (False for long training runs); ``ballistic`` (default True):
+    SUMO's ballistic position update, which the policy learned (False leaves SUMO's Euler
+    update and warns); ``controller_config``: the controller's settings (envelope,
+    fail-safes).
 
     Every other keyword is sumo-rl's (``delta_time``, ``yellow_time``, ``min_green``,
     ``num_seconds``, ``begin_time`` in whole simulated seconds; ``sumo_seed``,
     ``fixed_ts``, ``reward_fn``, ``additional_sumo_cmd``, ...). A ``--step-length`` in
     ``additional_sumo_cmd`` other than the policy's 0.1 s raises ValueError.
     """
-    cls = _classes()["LearnedDriversSumoEnv"]
-    return cls(single_agent=single_agent, **_kwargs(
-        net_file, route_file, policy, share, vtypes, drivers, drivers_seed, episodes_dir,
-        keep_traces, ballistic, controller_config, sumo_rl_kwargs))
+    return _classes()["LearnedDriversSumoEnv"](
+        net_file=str(net_file), route_file=str(route_file), single_agent=single_agent,
+        **options)
 
 
-def learned_sumo_rl_aec_env(net_file: str | Path, route_file: str | Path, *,
-                            policy: Policy | str | Path | None = None,
-                            share: float | None = 0.3, vtypes: tuple[str, ...] = (),
-                            drivers: str = "population", drivers_seed: int | None = None,
-                            episodes_dir: str | Path | None = None, keep_traces: bool = True,
-                            ballistic: bool = True,
-                            controller_config: ControllerConfig | None = None,
-                            **sumo_rl_kwargs):
+def learned_sumo_rl_aec_env(net_file: str | Path, route_file: str | Path, **options):
     """sumo-rl's PettingZoo AEC environment (``sumo_rl.env``: one agent per traffic signal)
-    with learned drivers; the arguments are :func:`learned_sumo_rl_env`'s.
+    with learned drivers; the options are :func:`learned_sumo_rl_env`'s.
     ``env.unwrapped.learned_episodes`` holds the episodes."""
     from pettingzoo.utils import wrappers
 
-    env = _classes()["LearnedDriversSumoEnvPZ"](**_kwargs(
-        net_file, route_file, policy, share, vtypes, drivers, drivers_seed, episodes_dir,
-        keep_traces, ballistic, controller_config, sumo_rl_kwargs))
+    env = _classes()["LearnedDriversSumoEnvPZ"](net_file=str(net_file),
+                                                route_file=str(route_file), **options)
     return wrappers.OrderEnforcingWrapper(wrappers.AssertOutOfBoundsWrapper(env))
 
 
-def learned_sumo_rl_parallel_env(net_file: str | Path, route_file: str | Path, *,
-                                 policy: Policy | str | Path | None = None,
-                                 share: float | None = 0.3, vtypes: tuple[str, ...] = (),
-                                 drivers: str = "population", drivers_seed: int | None = None,
-                                 episodes_dir: str | Path | None = None,
-                                 keep_traces: bool = True, ballistic: bool = True,
-                                 controller_config: ControllerConfig | None = None,
-                                 **sumo_rl_kwargs):
+def learned_sumo_rl_parallel_env(net_file: str | Path, route_file: str | Path, **options):
     """sumo-rl's PettingZoo parallel environment (``sumo_rl.parallel_env``: a dict of
     actions in, dicts of observations, rewards, terminations, truncations and infos out)
-    with learned drivers; the arguments are :func:`learned_sumo_rl_env`'s.
+    with learned drivers; the options are :func:`learned_sumo_rl_env`'s.
     ``env.unwrapped.learned_episodes`` holds the episodes."""
     from pettingzoo.utils.conversions import aec_to_parallel
 
-    return aec_to_parallel(learned_sumo_rl_aec_env(
-        net_file, route_file, policy=policy, share=share, vtypes=vtypes, drivers=drivers,
-        drivers_seed=drivers_seed, episodes_dir=episodes_dir, keep_traces=keep_traces,
-        ballistic=ballistic, controller_config=controller_config, **sumo_rl_kwargs))
+    return aec_to_parallel(learned_sumo_rl_aec_env(net_file, route_file, **options))
 
 
 def resco_network(name: str) -> dict:

@@ -194,7 +194,6 @@ def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, sh
         outcomes[key] = _outcome(ray, ref, key, cache)
         bar.update()
 
-    node_lost = (ray.exceptions.LocalRayletDiedError, ray.exceptions.RaySystemError)
     try:
         # max_retries covers system failures only (a dead worker or node); an exception
         # raised by the run is deterministic, so retrying it would only repeat it
@@ -224,7 +223,7 @@ def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, sh
         for ref in pending:
             ray.cancel(ref, force=True)
         raise
-    except node_lost as exc:
+    except _node_lost(ray) as exc:
         finished = sum(o.result is not None for o in outcomes.values())
         raise RayNodeLost(
             f"the Ray node of this study died ({_error_text(exc)}); the {finished} run(s) "
@@ -235,11 +234,16 @@ def _run_on_ray(ray, fn, todo: dict, cache: ResultCache, cfg: ParallelConfig, sh
     return outcomes
 
 
+def _node_lost(ray) -> tuple[type[Exception], ...]:
+    """Ray's errors that say the driver's own node is gone (not one run's failure)."""
+    return ray.exceptions.LocalRayletDiedError, ray.exceptions.RaySystemError
+
+
 def _outcome(ray, ref, key: str, cache: ResultCache) -> Outcome:
     """A finished task's outcome; a complete result is cached at once."""
     try:
         result = ray.get(ref)
-    except (ray.exceptions.LocalRayletDiedError, ray.exceptions.RaySystemError):
+    except _node_lost(ray):
         raise  # the node is gone, not this run: nothing more runs
     except ray.exceptions.RayError as exc:  # the task raised, or its process died past retries
         return Outcome(key, None, error=_error_text(exc))

@@ -121,6 +121,7 @@ class FollowingConflicts:
         if sumo is None:
             import libsumo as sumo
         self.sumo = sumo
+        self._error = traci_exception(sumo)
         self.range_m = float(range_m)
         self.ttc_threshold_s = float(ttc_threshold_s)
         self.drac_threshold_mps2 = float(drac_threshold_mps2)
@@ -153,7 +154,7 @@ class FollowingConflicts:
                                   dict[str, float]]:
         """This step's pairs (follower, leader, bumper gap m, type) within range, the pairs
         approaching a merge (see :func:`_merge_pairs`), and every vehicle's speed, m/s."""
-        vehicle, error = self.sumo.vehicle, traci_exception(self.sumo)
+        vehicle, error = self.sumo.vehicle, self._error
         before, now = self._vehicles, {}
         speed: dict[str, float] = {}
         changed: dict[str, str] = {}  # vehicle that changed lane this step -> its type
