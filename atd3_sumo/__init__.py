@@ -26,7 +26,11 @@ _PUBLIC = {
     # trained policies
     "Policy": "atd3_sumo.policy_file",
     "load_policy": "atd3_sumo.policy_file",
+    "ensemble_policy": "atd3_sumo.policy_file",
     "SHIPPED_POLICY": "atd3_sumo.shipped",
+    # the default's recipe: K members cross-validated over drivers, in one file
+    "EnsembleConfig": "atd3_sumo.training.ensemble",
+    "train_ensemble": "atd3_sumo.training.ensemble",
     # learned drivers in a simulation the caller steps (libsumo, traci, a Connection)
     "LearnedDrivers": "atd3_sumo.sumo.control.learned_drivers",
     "ControllerConfig": "atd3_sumo.sumo.control.controller",

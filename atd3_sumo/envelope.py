@@ -130,3 +130,58 @@ class TrainingEnvelope:
 def _triple(values) -> tuple[float, float, float]:
     a, b, c = (float(x) for x in values)
     return (a, b, c)
+
+
+@dataclass(frozen=True)
+class SpreadThreshold:
+    """Where an ensemble's members disagree more than they do on the data they learned.
+
+    The spread of a decision is the standard deviation of the members' accelerations
+    (m/s²). Members trained on different drivers and seeds agree where the data taught them
+    all the same thing and part where each extrapolates in its own way, so a spread above a
+    high percentile of the spread on held-out recorded states (the validation split) marks
+    a state the policy does not know, whatever box it lies in.
+    """
+
+    threshold_mps2: float
+    """Spread above which a decision counts as uncertain, m/s²."""
+    percentile: float
+    """Percentile of the calibration states' spread the threshold is, %."""
+    rows: int
+    """Calibration states it was fitted on."""
+
+    def __post_init__(self):
+        if not (np.isfinite(self.threshold_mps2) and self.threshold_mps2 > 0):
+            raise ValueError(f"the spread threshold must be a finite positive m/s², got "
+                             f"{self.threshold_mps2}")
+        if not 0 < self.percentile < 100 or self.rows < 1:
+            raise ValueError(f"a spread threshold needs a percentile in (0, 100) and at "
+                             f"least one calibration state, got {self.percentile} and "
+                             f"{self.rows}")
+
+    @classmethod
+    def fit(cls, spread_mps2: np.ndarray, percentile: float) -> SpreadThreshold:
+        """The ``percentile`` of the finite spreads."""
+        spread = np.asarray(spread_mps2, dtype=np.float64)
+        spread = spread[np.isfinite(spread)]
+        if not len(spread):
+            raise ValueError("cannot calibrate a spread threshold on no finite spread")
+        return cls(float(np.percentile(spread, percentile)), float(percentile), len(spread))
+
+    def exceeds(self, spread_mps2: np.ndarray) -> np.ndarray:
+        """Whether each spread lies above the threshold (NaN does)."""
+        with np.errstate(invalid="ignore"):
+            return ~(np.asarray(spread_mps2) <= self.threshold_mps2)
+
+    def to_dict(self) -> dict:
+        """JSON-able form."""
+        return {"threshold_mps2": self.threshold_mps2, "percentile": self.percentile,
+                "rows": self.rows}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SpreadThreshold:
+        """Inverse of :meth:`to_dict`; a missing or non-finite threshold is refused."""
+        if "threshold_mps2" not in d:
+            raise ValueError("the spread threshold has no threshold_mps2")
+        return cls(float(d["threshold_mps2"]), float(d.get("percentile", 0.0)),
+                   int(d.get("rows", 0)))

@@ -16,6 +16,9 @@ Measured, each in its own fresh process (so its peak RSS is its own):
   (runs use one: two change the actor's float results in the last bits at some N, so a run
   would no longer repeat exactly);
 - ``floor`` = sumo + the faster inference; ``ratio`` = learned / floor;
+- ``baseline`` (with ``--baseline POLICY``): the ``learned`` run again with another policy
+  (e.g. a single network against an ensemble), in the same rounds; ``over_baseline`` =
+  learned / baseline;
 - ``flow_kernel``: the loop Flow's TraCI kernel runs (socket TraCI to the ``sumo`` binary,
   every vehicle subscribed at departure to speed, lane, lane position and leader, one
   subscription read per step, ONE batched ``Policy.act``, ``setAcceleration`` per vehicle)
@@ -245,7 +248,9 @@ def measure_flow_kernel(n: int, duration_s: float, tmp: str, policy_path: str) -
                     free, cap = list(range(2 * cap - 1, cap - 1, -1)), 2 * cap
                 s = slot[vid] = free.pop()
                 filled[s], min_gap[s], learned_mode[s] = 0, v.getMinGap(vid), False
-                learned.append((vid, v.getTypeID(vid), "vtype", t))
+                # the kernel drives every vehicle as the policy's unknown driver (z = 0)
+                unknown = "mean" if policy.driver_dim else ""
+                learned.append((vid, v.getTypeID(vid), "vtype", t, unknown, unknown))
                 order = None
             collisions += [collision_record(c, t) for c in traci.simulation.getCollisions()]
             if order is None:
@@ -353,12 +358,16 @@ def _median_run(results: list[dict]) -> dict:
 def measure(n: int, args) -> dict:
     """Every measurement for one N (each in its own process, one after the other; with
     ``--repeat R`` the R rounds are interleaved and each figure is its median)."""
-    rounds = {"learned": [], "runner0": [], "plain": [], "infer": [], "flow": []}
+    rounds = {"learned": [], "runner0": [], "plain": [], "infer": [], "flow": [],
+              "baseline": []}
     policy = str(args.policy)
     for _ in range(args.repeat):
         with tempfile.TemporaryDirectory() as tmp:
             rounds["learned"].append(_in_fresh_process(measure_run, n, 1.0, args.duration,
                                                        tmp, policy))
+            if args.baseline:
+                rounds["baseline"].append(_in_fresh_process(
+                    measure_run, n, 1.0, args.duration, tmp, str(args.baseline)))
             rounds["runner0"].append(_in_fresh_process(measure_run, n, 0.0, args.duration,
                                                        tmp, policy))
             rounds["plain"].append(_in_fresh_process(measure_sumo, n, args.duration, tmp))
@@ -396,6 +405,13 @@ def measure(n: int, args) -> dict:
             "flow_kernel_over_learned_rounds": [
                 f["us_per_vehicle_step"] / r["us_per_vehicle_step"]
                 for f, r in zip(rounds["flow"], rounds["learned"], strict=True)],
+            **({} if not args.baseline else {
+                "baseline_us": _median_run(rounds["baseline"])["us_per_vehicle_step"],
+                "over_baseline": learned["us_per_vehicle_step"]
+                / _median_run(rounds["baseline"])["us_per_vehicle_step"],
+                "over_baseline_rounds": [
+                    r["us_per_vehicle_step"] / b["us_per_vehicle_step"]
+                    for r, b in zip(rounds["learned"], rounds["baseline"], strict=True)]}),
             "peak_rss_mb": {"learned": learned["peak_rss_mb"],
                             "runner_share0": runner0["peak_rss_mb"],
                             "sumo": plain["peak_rss_mb"]}}
@@ -405,6 +421,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", type=Path, default=SHIPPED, help="policy file (default: the "
                     "shipped one; inference cost does not depend on the weights)")
+    ap.add_argument("--baseline", type=Path, help="another policy whose learned run is "
+                    "measured in the same rounds (learned / baseline is printed)")
     ap.add_argument("--counts", type=int, nargs="+", default=[100, 500, 1000])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated s per run")
     ap.add_argument("--repeat", type=int, default=3, help="rounds of every measurement; "
@@ -434,6 +452,13 @@ def main() -> None:
               f"{', '.join(f'{x:.2f}' for x in r['ratio_to_floor_rounds'])} | "
               f"{', '.join(f'{x:.2f}' for x in r['flow_kernel_over_learned_rounds'])} |",
               flush=True)
+    if args.baseline:
+        print(f"learned with {args.policy} against {args.baseline}, µs per learned "
+              "vehicle-step: " + "; ".join(
+                  f"N = {r['n']}: {r['learned_us']:.1f} / {r['baseline_us']:.1f} = "
+                  f"{r['over_baseline']:.2f}x (rounds "
+                  + ", ".join(f"{x:.2f}" for x in r["over_baseline_rounds"]) + ")"
+                  for r in rows))
     print("two intra-op threads against one, largest difference in the accelerations: "
           + ", ".join(f"N = {r['n']}: {r['two_threads_max_difference_mps2']:.2g} m/s²"
                       for r in rows))

@@ -11,23 +11,25 @@ from pathlib import Path
 from atd3_sumo.cli import options
 from atd3_sumo.driver_population import PROTOCOLS
 
-TRAINERS = ("closed-loop", "population", "closed-loop+td3", "td3")
-"""closed-loop: the shipped recipe (the ATD3 actor trained on full-horizon closed-loop
-rollouts); population: the same recipe with the driver-conditioned actor (a learned vector
-per training driver); closed-loop+td3: then TD3 from that actor (critics warmed up, actor
-anchored); td3: the paper's ATD3, TD3 from a random actor."""
+TRAINERS = ("closed-loop", "population", "ensemble", "closed-loop+td3", "td3")
+"""closed-loop: the ATD3 actor trained on full-horizon closed-loop rollouts; population: the
+same recipe with the driver-conditioned actor (a learned vector per training driver);
+ensemble: the shipped default's recipe, K population members cross-validated over drivers in
+one file; closed-loop+td3: then TD3 from that actor (critics warmed up, actor anchored);
+td3: the paper's ATD3, TD3 from a random actor."""
 
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a car-following driver on the training split")
     p.add_argument("--trainer", choices=TRAINERS, default="closed-loop",
-                   help="closed-loop (default, the shipped recipe), population (the same with "
-                        "a driver vector per training driver), closed-loop+td3, or td3 (the "
-                        "paper's ATD3 from scratch)")
+                   help="closed-loop (default), population (the same with a driver vector "
+                        "per training driver), ensemble (the shipped default's recipe: K "
+                        "population members cross-validated over drivers), closed-loop+td3, "
+                        "or td3 (the paper's ATD3 from scratch)")
     p.add_argument("--config", type=Path,
                    help="JSON file of config fields to override (ClosedLoopConfig for "
-                        "closed-loop, TD3Config for td3; for closed-loop+td3 "
-                        '{"closed_loop": {...}, "td3": {...}})')
+                        "closed-loop and population, EnsembleConfig for ensemble, TD3Config "
+                        'for td3; for closed-loop+td3 {"closed_loop": {...}, "td3": {...}})')
     p.add_argument("--seed", type=options.seed, help="random seed (overrides the config)")
     p.add_argument("--epochs", type=options.positive_int,
                    help="TD3 epochs (overrides the config)")
@@ -110,17 +112,21 @@ def _train(args) -> int:
             raise TypeError("the file holds no JSON object")
     except (TypeError, ValueError) as exc:  # not JSON, not an object
         raise ValueError(f"--config {args.config}: not a configuration ({exc})") from exc
-    configs = _stage_configs(args, overrides)
+    configs = None if args.trainer == "ensemble" else _stage_configs(args, overrides)
+    ensemble = _ensemble_config(args, overrides) if configs is None else None
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
     args.out.mkdir(parents=True, exist_ok=True)
-    with StopRequest("training stops at its next checkpoint, keeping it") as stop:
-        try:
-            policy, stages = _train_stages(args, *configs, train, validation, stop)
-        except Interrupted as exc:
-            print(f"atd3-sumo train: {exc}; continue with the same command and --resume",
-                  file=sys.stderr)
-            return 128 + stop.signum
+    if ensemble is not None:
+        policy, stages = _train_ensemble(args, ensemble, train, validation)
+    else:
+        with StopRequest("training stops at its next checkpoint, keeping it") as stop:
+            try:
+                policy, stages = _train_stages(args, *configs, train, validation, stop)
+            except Interrupted as exc:
+                print(f"atd3-sumo train: {exc}; continue with the same command and --resume",
+                      file=sys.stderr)
+                return 128 + stop.signum
     metrics = evaluate_by_site(policy, test)
     wall_s = sum(w for _, w in stages)
     policy.metadata.update({"train_wall_s": wall_s, "test_metrics": metrics,
@@ -129,14 +135,21 @@ def _train(args) -> int:
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     (args.out / "model_card.md").write_text(model_card(policy, metrics))
     md = policy.metadata
-    kept = (f"update {md['best_update']}" if "best_update" in md
-            else f"epoch {md.get('best_epoch')}" + (" (the starting actor: TD3 did not improve "
-                                                    "on it)" if md.get("best_epoch") == -1
-                                                    else ""))
-    print(f"trained in {wall_s:.0f} s; best validation RMSPE {100 * md['val_rmspe']:.2f} % "
-          f"({kept})")
+    if "best_update" in md:
+        kept = f"update {md['best_update']}"
+    elif "members" in md:
+        kept = "members' updates " + ", ".join(str(m["best_update"]) for m in md["members"])
+    else:
+        kept = f"epoch {md.get('best_epoch')}" + (
+            " (the starting actor: TD3 did not improve on it)" if md.get("best_epoch") == -1
+            else "")
+    took = (f"trained in {wall_s:.0f} s" if "members" not in md else
+            f"members trained in {wall_s:.0f} s of compute in all ({md['ensemble_wall_s']:.0f}"
+            " s wall in this run, finished members kept)")
+    print(f"{took}; best validation RMSPE {100 * md['val_rmspe']:.2f} % ({kept})")
     print(format_metrics(metrics, "test split"))
-    print(f"wrote {args.out / 'policy.pt'}, history.jsonl, metrics.json, model_card.md")
+    history = "member_k/history.jsonl" if "members" in md else "history.jsonl"
+    print(f"wrote {args.out / 'policy.pt'}, {history}, metrics.json, model_card.md")
     return 0
 
 
@@ -175,6 +188,37 @@ def _stage_configs(args, overrides: dict):
         td3 = overrides.get("td3", {}) if both else overrides
         TD3Config.from_dict(_merged(TD3Config().to_dict(), td3))
     return cl, td3
+
+
+def _ensemble_config(args, overrides: dict):
+    """The ensemble recipe of ``--config`` and ``--seed``, checked before any data is read."""
+    from atd3_sumo.training.ensemble import EnsembleConfig
+
+    config = EnsembleConfig.from_dict(overrides)
+    return replace(config, seed=args.seed) if args.seed is not None else config
+
+
+def _train_ensemble(args, config, train, validation):
+    """Train (or resume: finished members are kept in OUT/member_k) and calibrate."""
+    from atd3_sumo.training.ensemble import train_ensemble
+
+    print(f"training an ensemble of {config.members} driver-conditioned members, each "
+          f"without one of {config.members} folds of the {len(set(train.driver_id))} training "
+          f"drivers and kept by it (seeds {config.seed}..{config.seed + config.members - 1}, "
+          f"{config.member.updates} updates each, {config.workers} at a time); then the "
+          f"combination and spread threshold are chosen on the {len(validation)} validation "
+          "episodes", flush=True)
+    policy = train_ensemble(config, train, validation, args.out, args.cache)
+    c = policy.metadata["calibration"]
+    print(f"combination: {c['combine']} (validation driver-mean RMSPE "
+          + ", ".join(f"{k} {100 * v['rmspe_driver_mean']:.2f} %"
+                      for k, v in c["validation"].items())
+          + f"); spread threshold {c['spread_threshold']['threshold_mps2']:.3f} m/s² "
+          f"(p{c['spread_threshold']['percentile']:g} of "
+          f"{c['spread_threshold']['rows']} closed-loop validation decisions)", flush=True)
+    # a member's time is its own (members run side by side): their sum is the compute
+    return policy, [(f"{config.members} closed-loop members, summed",
+                     policy.metadata["train_time_s"])]
 
 
 def _train_stages(args, cl_config, td3_fields, train, validation, stop):

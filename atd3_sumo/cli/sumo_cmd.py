@@ -11,7 +11,7 @@ from pathlib import Path
 from atd3_sumo.cli import options
 from atd3_sumo.driver_population import DRIVER_MODES
 from atd3_sumo.shipped import POLICY_PATH as SHIPPED_POLICY
-from atd3_sumo.sumo.control.controller import ENVELOPE_MODES
+from atd3_sumo.sumo.control.controller import ENVELOPE_MODES, ENVELOPE_RULES
 from atd3_sumo.sumo.run.runner import SSM_ENGINES, SSMConfig
 
 DEMO_SCENARIO = "highway"
@@ -85,6 +85,11 @@ def _envelope_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envelope", choices=ENVELOPE_MODES, default="handover",
                    help="decisions outside the policy's training envelope: 'handover' (SUMO "
                    "drives that step; default) or 'allow' (learned control, counted)")
+    p.add_argument("--envelope-rule", choices=ENVELOPE_RULES, default="auto",
+                   help="which decisions are outside: 'box' (a feature outside the training "
+                   "values' range), 'spread' (an ensemble's members disagree beyond the "
+                   "policy's calibrated threshold: reason uncertain), 'both'; 'auto' "
+                   "(default): 'spread' where the policy has a threshold, else 'box'")
     _drivers_option(p)
 
 
@@ -105,7 +110,8 @@ def _run_config(args):
                      ssm=ssm,
                      progress=not args.no_progress, drivers=args.drivers,
                      time_space=not args.no_time_space,
-                     controller=ControllerConfig(envelope=args.envelope))
+                     controller=ControllerConfig(envelope=args.envelope,
+                                                 envelope_rule=args.envelope_rule))
 
 
 def _add_demand_scale(p: argparse.ArgumentParser) -> None:
@@ -177,8 +183,9 @@ def cmd_demo(args) -> int:
     from atd3_sumo.sumo.control.controller import ControllerConfig
     from atd3_sumo.sumo.run.runner import RunConfig
 
-    cfg = RunConfig(seed=args.seed, controller=ControllerConfig(envelope=args.envelope),
-                    drivers=args.drivers)
+    cfg = RunConfig(seed=args.seed, drivers=args.drivers,
+                    controller=ControllerConfig(envelope=args.envelope,
+                                                envelope_rule=args.envelope_rule))
     return _print(run_one(DEMO_SCENARIO, None, Path(args.out), cfg,
                           demand_scale=args.demand_scale), Path(args.out))
 

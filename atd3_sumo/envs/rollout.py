@@ -71,3 +71,22 @@ def rollout(model: DriverModel, episodes: EpisodeSet, history: int = HISTORY_STE
     return Rollout(env.sim_speed_mps.copy(), env.sim_gap_m.copy(),
                    env.accel[:, history - 1 : -1].copy(), attention, env.terminated.copy(),
                    env.observations.copy())
+
+
+def rollout_with_spread(policy, episodes: EpisodeSet, history: int = HISTORY_STEPS,
+                        accel_bounds_mps2: tuple[float, float] = (-np.inf, np.inf)
+                        ) -> tuple[Rollout, np.ndarray]:
+    """:func:`rollout` of an ensemble policy, and the members' spread at every decision,
+    m/s², (N, S) (:attr:`atd3_sumo.policy_file.PolicyOutput.spread_mps2`)."""
+    spread: list[np.ndarray] = []
+
+    def model(states):
+        out = policy(states)
+        spread.append(out.spread_mps2)
+        return out
+
+    result = rollout(model, episodes, history, accel_bounds_mps2)
+    if spread and spread[0] is None:
+        raise ValueError("a single network has no spread: rollout_with_spread needs an "
+                         "ensemble policy")
+    return result, np.stack(spread, axis=1) if spread else np.empty((len(episodes), 0))

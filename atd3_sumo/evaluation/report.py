@@ -63,7 +63,8 @@ TRAINER_NAMES = {
 def model_card(policy: Policy, metrics: dict) -> str:
     """A Markdown model card from a trained policy's metadata and its test metrics."""
     md = policy.metadata
-    cfg = md.get("config", {})
+    ensemble = md.get("members")  # a cross-validated ensemble: one recipe, K members
+    cfg = md.get("config", {}).get("member", {}) if ensemble else md.get("config", {})
     spec = policy.spec
     trainer = md.get("trainer", "policy")
     name = TRAINER_NAMES.get(trainer, trainer)
@@ -72,8 +73,10 @@ def model_card(policy: Policy, metrics: dict) -> str:
     if policy.drivers is not None:
         name += ", driver-conditioned (a population of drivers)"
     stages = md.get("stages") or [{"trainer": trainer, "wall_s": md.get("train_wall_s")}]
-    if "best_update" in md:
-        kept = f"update {md['best_update']} of {md.get('updates_done', '?')}"
+    if "best_update" in md or ensemble:
+        kept = (f"update {md['best_update']} of {md.get('updates_done', '?')}" if not ensemble
+                else "updates " + ", ".join(str(m["best_update"]) for m in ensemble)
+                + f" of {sum(u for _, u in cfg.get('phases', []))}, each by its held-out fold")
         rows = ("every recorded row of the training drivers" if cfg.get("all_rows")
                 else "the training episodes")
         recipe = (f"phases (rollout steps, updates) {cfg.get('phases')}, batch "
@@ -93,28 +96,58 @@ def model_card(policy: Policy, metrics: dict) -> str:
         f"# {name}: car-following policy",
         "",
         f"- architecture: {spec.architecture} actor, hidden {spec.hidden_size}"
-        + (f", an ensemble of {spec.ensemble_size} members (mean acceleration and mean β)"
-           if spec.ensemble_size > 1 else "")
+        + (f", an ensemble of {spec.ensemble_size} members ({spec.ensemble_combine} "
+           "acceleration, mean β)" if spec.ensemble_size > 1 else "")
         + f", reads the last {spec.history_steps} observations (V_F m/s, ΔV = V_L - V_F m/s, "
         f"bumper-to-bumper gap m), {policy.dt_s} s steps",
         f"- acceleration bounds: [{spec.accel_min_mps2}, {spec.accel_max_mps2}] m/s²",
         f"- input normalisation: mean {[round(x, 3) for x in policy.normalizer.mean]}, "
         f"std {[round(x, 3) for x in policy.normalizer.std]}",
         f"- training data digest: `{md.get('train_digest', 'n/a')}`",
-        f"- recipe: {recipe}; seed {cfg.get('seed', 'n/a')}",
+        f"- recipe: {recipe}; seed "
+        + (", ".join(str(m["seed"]) for m in ensemble) if ensemble else
+           f"{cfg.get('seed', 'n/a')}"),
         f"- kept: {kept} (validation RMSPE {100 * md.get('val_rmspe', float('nan')):.2f} %, "
         f"{md.get('val_collisions', 'n/a')} validation collisions)",
         "- training wall time: " + "; ".join(f"{s['trainer']} {s['wall_s']:.0f} s"
                                             for s in stages if s.get("wall_s") is not None),
         f"- code version: {md.get('code_version', 'n/a')}",
     ]
+    if ensemble:
+        c = md["calibration"]
+        scores = "; ".join(f"{k}: {100 * v['rmspe_driver_mean']:.2f} % (collisions "
+                           f"{v['collisions']})" for k, v in c["validation"].items())
+        t = c["spread_threshold"]
+        lines += ["", "## Ensemble", "",
+                  f"{len(ensemble)} members, each trained without one of {len(ensemble)} folds "
+                  "of the training drivers (stratified by site) and kept at the update that "
+                  "drove its fold best (the mean of the fold drivers' RMSPEs): every choice "
+                  "a member made was made on drivers it never trained on.", "",
+                  "| member | seed | held-out drivers | kept update | fold RMSPE (driver "
+                  "mean) | fold collisions | training s |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| {k} | {m['seed']} | {len(m['held_out_drivers'])} | {m['best_update']} | "
+                  f"{100 * (m['fold_rmspe_driver_mean'] or float('nan')):.2f} % | "
+                  f"{m['fold_collisions']} | {m['train_time_s']:.0f} |"
+                  for k, m in enumerate(ensemble)]
+        lines += ["", f"On the validation split (drivers no member saw), the members' "
+                  f"accelerations joined by their mean or median scored (mean of the "
+                  f"validation drivers' RMSPEs) {scores}: the file joins them by "
+                  f"**{c['combine']}**. The spread (standard deviation of the members' "
+                  f"accelerations) exceeds {t['threshold_mps2']:.3f} m/s² on "
+                  f"{100 - t['percentile']:g} % of the {t['rows']} decisions of the "
+                  "closed-loop validation rollouts: in SUMO, a decision above it is handed "
+                  "to SUMO as `uncertain` (`--envelope-rule`)."]
     if policy.drivers is not None:
         pop = policy.drivers
         sites = ", ".join(f"{n} on {site}" for site, n in
                           sorted(Counter(pop.sites).items()))
         lines += ["", "## Drivers", "",
                   f"A driver-conditioned actor: besides the observations it reads a driver "
-                  f"vector z of {pop.dim} numbers. Each of the {len(pop)} training drivers "
+                  f"vector z of {pop.dim} numbers"
+                  + (f" ({spec.driver_dim} per member: each member learned its own vector "
+                     "per driver, and a driver held out of a member is, to it, the unknown "
+                     "driver)" if ensemble else "")
+                  + f". Each of the {len(pop)} training drivers "
                   f"({sites}) has its own z, learned with the actor (an auto-decoder, prior "
                   f"weight {cfg.get('driver_prior_weight')} on |z|²); "
                   f"{100 * cfg.get('unknown_driver_share', 0):.0f} % of the training "

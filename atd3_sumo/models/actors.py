@@ -18,6 +18,9 @@ from torch import nn
 
 from atd3_sumo.observation import HISTORY_STEPS, N_FEATURES
 
+COMBINES = ("mean", "median")
+"""How an ensemble joins its members' accelerations into one decision."""
+
 
 @dataclass(frozen=True)
 class ActorSpec:
@@ -35,11 +38,14 @@ class ActorSpec:
     accel_max_mps2: float = 3.5
     """Strongest acceleration the actor can command, m/s²."""
     ensemble_size: int = 1
-    """Members averaged into one decision (1: a single network). The acceleration is the
-    members' mean; for attention actors β is their mean too (still a distribution)."""
+    """Members joined into one decision (1: a single network): the acceleration is the
+    members' ``ensemble_combine``; for attention actors β is their mean (still a
+    distribution)."""
+    ensemble_combine: str = "mean"
+    """How an ensemble joins its members' accelerations: 'mean' or 'median'."""
     driver_dim: int = 0
-    """Length D of the driver vector z ('attention-driver' only, which needs D >= 1; 0 for
-    every other architecture)."""
+    """Length D of each member's driver vector z ('attention-driver' only, which needs
+    D >= 1; 0 for every other architecture)."""
 
     def __post_init__(self):
         if self.architecture not in ARCHITECTURES:
@@ -49,6 +55,9 @@ class ActorSpec:
             raise ValueError("acceleration bounds must satisfy accel_min < 0 < accel_max")
         if self.hidden_size < 1 or self.history_steps < 1 or self.ensemble_size < 1:
             raise ValueError("hidden_size, history_steps and ensemble_size must be positive")
+        if self.ensemble_combine not in COMBINES:
+            raise ValueError(f"ensemble_combine must be one of {COMBINES}, got "
+                             f"{self.ensemble_combine!r}")
         if (self.architecture == "attention-driver") != (self.driver_dim > 0):
             raise ValueError("driver_dim must be at least 1 for the 'attention-driver' "
                              f"architecture and 0 for any other, got {self.driver_dim} for "
@@ -173,25 +182,48 @@ ARCHITECTURES: dict[str, type[nn.Module]] = {
 
 
 class EnsembleActor(nn.Module):
-    """Several actors of one architecture deciding together: the mean of their outputs.
+    """K actors of one architecture deciding together.
 
     Averaging independently trained members cancels part of each one's idiosyncratic error
-    (variance) without changing what a decision is: one acceleration, and one β over the T
-    observations.
+    (variance) without changing what a decision is: one acceleration (the members' mean or
+    median, ``spec.ensemble_combine``), and one β over the T observations (their mean, still
+    a distribution). The members' disagreement is their spread
+    (:meth:`member_outputs`).
+
+    The members run one after another, each through its own network's pass (for the
+    attention actor, torch's fused RNN kernel). A single batched pass over a member axis
+    (the members' weights stacked, one batched matrix product per recurrent step) was
+    measured slower at 1,000 vehicles (55 against 39 ms for four members of hidden 32, and
+    145 against 118 ms for hidden 64; equal at 100): the pass is bound by its element-wise
+    tanh, which K members need either way, and the stepped recurrence loses the RNN
+    kernel (benchmarks/ensemble_pass.py measures the shipped file). A driver-conditioned
+    ensemble reads z of length K·D: member k reads its slice ``z[:, k·D:(k+1)·D]``, since
+    every member learned its own vector for each driver.
     """
 
     def __init__(self, spec: ActorSpec):
         super().__init__()
         single = replace(spec, ensemble_size=1)
         self.spec = spec
+        self.single = single
         self.members = nn.ModuleList(ARCHITECTURES[spec.architecture](single)
                                      for _ in range(spec.ensemble_size))
 
     def forward(self, states: torch.Tensor, z: torch.Tensor | None = None):
-        outs = [m(states) if z is None else m(states, z) for m in self.members]
-        accel = torch.stack([a for a, _ in outs]).mean(dim=0)
-        beta = None if outs[0][1] is None else torch.stack([b for _, b in outs]).mean(dim=0)
-        return accel, beta
+        accel, beta = self.member_outputs(states, z)
+        joined = (accel.mean(dim=0) if self.spec.ensemble_combine == "mean"
+                  else accel.median(dim=0).values)
+        return joined, None if beta is None else beta.mean(dim=0)
+
+    def member_outputs(self, states: torch.Tensor, z: torch.Tensor | None = None):
+        """Every member's acceleration (K, B), m/s², and β (K, B, T) or None."""
+        d = self.single.driver_dim
+        if z is not None and not d:
+            raise ValueError("this actor is not driver-conditioned: it takes no z")
+        outs = [m(states) if z is None else m(states, z[:, k * d:(k + 1) * d])
+                for k, m in enumerate(self.members)]
+        return (torch.stack([a for a, _ in outs]),
+                None if outs[0][1] is None else torch.stack([b for _, b in outs]))
 
 
 def build_actor(spec: ActorSpec) -> nn.Module:
@@ -201,9 +233,10 @@ def build_actor(spec: ActorSpec) -> nn.Module:
     return ARCHITECTURES[spec.architecture](spec)
 
 
-def ensemble_of(actors: list[nn.Module], spec: ActorSpec) -> EnsembleActor:
+def ensemble_of(actors: list[nn.Module], spec: ActorSpec,
+                combine: str = "mean") -> EnsembleActor:
     """One ensemble from trained single actors of ``spec`` (weights copied)."""
-    ensemble = EnsembleActor(replace(spec, ensemble_size=len(actors)))
+    ensemble = EnsembleActor(replace(spec, ensemble_size=len(actors), ensemble_combine=combine))
     for member, actor in zip(ensemble.members, actors, strict=True):
         member.load_state_dict(actor.state_dict())
     return ensemble

@@ -323,7 +323,8 @@ def rollout_loss(actor, normalizer, speed_mps: torch.Tensor, leader_speed_mps: t
 def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: EpisodeSet,
                       validation: EpisodeSet, progress: bool = True,
                       out_dir: str | Path | None = None, resume: bool = False,
-                      stop: Callable[[], bool] | None = None) -> ClosedLoopResult:
+                      stop: Callable[[], bool] | None = None,
+                      on_validation: Callable[[dict], None] | None = None) -> ClosedLoopResult:
     """Train ``config.actor`` on rollouts over ``windows(rows)``; keep the best validation
     point. ``train`` (the training episodes) fits the normaliser and the envelope.
 
@@ -331,6 +332,8 @@ def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: Ep
     ``resume=True`` continues from it exactly (same result as an uninterrupted run).
     ``stop()`` is asked after every validation point; True raises
     :class:`~atd3_sumo.interrupt.Interrupted` there, after the checkpoint is written.
+    ``on_validation(record)`` gets every validation point's history record as it is made
+    (how a parent process shows the progress of trainers it cannot draw bars for).
     """
     if len(train) == 0 or len(validation) == 0:
         raise ValueError("training needs non-empty train and validation episode sets")
@@ -342,7 +345,8 @@ def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: Ep
                              f"steps of {train.dt_s} s: it must be at least one step and "
                              f"shorter than the shortest phase's {shortest} rollout steps")
     with one_torch_thread():
-        return _train(config, windows, train, validation, progress, out_dir, resume, stop)
+        return _train(config, windows, train, validation, progress, out_dir, resume, stop,
+                      on_validation)
 
 
 def _per_driver(driver_id: np.ndarray, power: float) -> torch.Tensor:
@@ -365,8 +369,8 @@ def _driver_mean(metrics) -> float:
     return float(np.mean(list(metrics.per_driver_rmspe.values())))
 
 
-def _train(config, windows, train, validation, progress, out_dir, resume,
-           stop) -> ClosedLoopResult:
+def _train(config, windows, train, validation, progress, out_dir, resume, stop,
+           on_validation) -> ClosedLoopResult:
     start = time.perf_counter()
     torch.manual_seed(config.seed)
     generator = torch.Generator().manual_seed(config.seed)
@@ -453,6 +457,8 @@ def _train(config, windows, train, validation, progress, out_dir, resume,
                 if config.weighting != "rows":
                     record["val_rmspe_driver_mean"] = _driver_mean(metrics)
                 history.append(record)
+                if on_validation is not None:
+                    on_validation(record)
                 terms = []
                 key = (metrics.collisions, record.get("val_rmspe_driver_mean", metrics.rmspe))
                 if key < best["key"]:

@@ -29,7 +29,7 @@ def highway_run(policy, tmp_path_factory):
 
 
 ALLOW = RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False,
-                  controller=ControllerConfig(envelope="allow"))
+                  controller=ControllerConfig(envelope="allow", envelope_rule="box"))
 """Learned drivers keep control where a decision leaves their training envelope (it is
 counted, not handed to SUMO), so that every decision they would make is in the trace."""
 
@@ -44,9 +44,9 @@ def test_outputs_and_summary(highway_run):
     assert json.loads((out / "summary.json").read_text()) == summary
     assert summary["steps"] == int(DURATION_S / 0.1)
     assert 0 < summary["learned_vehicles"] < summary["vehicles"]
-    # simulated seconds per second of stepping, which is most of the run's wall time (the
-    # rest: starting SUMO, writing the outputs)
-    assert 0.5 * wall < DURATION_S / summary["real_time_factor"] <= wall
+    # simulated seconds per second of stepping, a part of the run's wall time (the rest:
+    # starting SUMO, the first policy pass, writing the outputs)
+    assert 0 < DURATION_S / summary["real_time_factor"] <= wall
     assert summary["learned_control_steps"] > 0
     assert summary["collisions"] == 0
 
@@ -114,17 +114,33 @@ def test_same_seed_same_traces(highway_run, policy, tmp_path):
                                   pd.read_parquet(again / "traces.parquet"))
 
 
-def test_envelope_handover_and_allow(highway_run, policy, tmp_path):
-    """By default a decision outside the envelope is SUMO's for that step (out_of_envelope);
-    'allow' keeps learned control and counts the same decisions as outside."""
-    _, allowed, _ = highway_run
-    handed = run_scenario(load_scenario("highway"), policy, tmp_path / "h",
-                          RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False))
+def _narrow_box():
+    """A training envelope that ends at 12 m/s: the highway's drivers leave it."""
+    import numpy as np
+
+    from atd3_sumo.envelope import TrainingEnvelope
+
+    return TrainingEnvelope.fit(np.stack([np.linspace(0, 12, 100), np.linspace(-2, 2, 100),
+                                          np.linspace(2, 60, 100)], axis=-1))
+
+
+def test_envelope_handover_and_allow(policy, tmp_path):
+    """By default a decision outside the box is SUMO's for that step (reason
+    out_of_envelope); 'allow' keeps learned control and counts the same decisions as
+    outside."""
+    from dataclasses import replace
+
+    boxed = replace(policy, envelope=_narrow_box())
+    allowed, handed = (run_scenario(
+        load_scenario("highway"), boxed, tmp_path / mode,
+        RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False,
+                  controller=ControllerConfig(envelope=mode, envelope_rule="box")))
+        for mode in ("allow", "handover"))
     a, h = allowed["envelope"], handed["envelope"]
     assert (a["in_force"], h["in_force"]) == ("allow", "handover")
     assert a["decisions_outside"] > 0 and a["decisions_tested"] == allowed["learned_control_steps"]
     assert allowed["handovers_to_sumo_vehicle_steps"]["out_of_envelope"] == 0
-    trace = pd.read_parquet(tmp_path / "h" / "traces.parquet")
+    trace = pd.read_parquet(tmp_path / "handover" / "traces.parquet")
     out = trace[trace["reason"] == "out_of_envelope"]
     assert len(out) == h["decisions_outside"] == \
         handed["handovers_to_sumo_vehicle_steps"]["out_of_envelope"] > 0
@@ -133,10 +149,42 @@ def test_envelope_handover_and_allow(highway_run, policy, tmp_path):
     assert h["share_inside"] == pytest.approx(h["decisions_inside"] / h["decisions_tested"])
 
 
+def test_the_spread_rule_hands_uncertain_decisions_to_sumo(policy, tmp_path):
+    """Under the spread rule a decision whose members disagree beyond the policy's threshold
+    is SUMO's for that step (reason uncertain), the box untested; 'both' tests both."""
+    from dataclasses import replace
+
+    from atd3_sumo.envelope import SpreadThreshold
+
+    assert policy.members > 1 and policy.spread_threshold is not None  # the default
+    # a low threshold, and a box that ends at 12 m/s: both tests bite on the highway
+    tight = replace(policy, spread_threshold=SpreadThreshold(0.05, 50.0, 1),
+                    envelope=_narrow_box())
+    runs = {}
+    for rule in ("spread", "both"):
+        runs[rule] = run_scenario(
+            load_scenario("highway"), tight, tmp_path / rule,
+            RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False,
+                      controller=ControllerConfig(envelope_rule=rule)))
+    s, trace = runs["spread"], pd.read_parquet(tmp_path / "spread" / "traces.parquet")
+    unsure = trace[trace["reason"] == "uncertain"]
+    assert (s["envelope"]["rule"], s["envelope"]["spread_threshold_mps2"]) == ("spread", 0.05)
+    assert "low" not in s["envelope"] and \
+        s["handovers_to_sumo_vehicle_steps"]["out_of_envelope"] == 0
+    assert len(unsure) == s["handovers_to_sumo_vehicle_steps"]["uncertain"] == \
+        s["envelope"]["decisions_outside"] > 0
+    assert (unsure["control"] == "sumo").all() and unsure["accel_cmd_mps2"].isna().all()
+    assert s["learned_control_steps"] == s["envelope"]["decisions_inside"] > 0
+    both = runs["both"]["handovers_to_sumo_vehicle_steps"]
+    assert both["uncertain"] > 0 and both["out_of_envelope"] > 0
+    assert runs["both"]["envelope"]["decisions_outside"] == \
+        both["uncertain"] + both["out_of_envelope"]
+
+
 def test_policy_without_envelope_keeps_learned_control(policy, tmp_path):
     from dataclasses import replace
 
-    bare = replace(policy, envelope=None)
+    bare = replace(policy, envelope=None, spread_threshold=None)
     s = run_scenario(load_scenario("ring"), bare, tmp_path / "r",
                      RunConfig(seed=0, share=1.0, duration_s=5.0, progress=False))
     assert s["envelope"] == {"in_force": "no envelope", "decisions_tested": 0}

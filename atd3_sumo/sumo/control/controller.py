@@ -39,8 +39,11 @@ Life cycle (the reason is written to the trace):
 - ``right_of_way``: approaching a link without priority, and through its junction, SUMO
   drives and decides the gap acceptance; ``junction_foe``: a foe inside the junction, or a
   merging foe as the leader (its distance is no bumper gap, and is not observed);
-- ``out_of_envelope``: the newest observation lies outside the training envelope; SUMO
-  drives for this step (``envelope='allow'`` keeps learned control and only counts it);
+- ``out_of_envelope``: the newest observation lies outside the training envelope's box;
+  ``uncertain``: an ensemble's members disagree beyond the policy's calibrated spread
+  threshold (:class:`atd3_sumo.envelope.SpreadThreshold`); which of the two tests applies
+  is ``ControllerConfig.envelope_rule``; SUMO drives for this step (``envelope='allow'``
+  keeps learned control and only counts it);
 - ``invalid_action``: the actor returned NaN or inf; SUMO drives for this step;
 - where the window breaks, it is kept: after a change of leader (a cut-in, a leader that
   changes lane or turns off) or of lane (the driver's own lane change) the driver remembers
@@ -79,7 +82,7 @@ import numpy as np
 
 from atd3_sumo.models.actors import attention_entropy
 from atd3_sumo.observation import N_FEATURES, make_observation
-from atd3_sumo.policy_file import Policy
+from atd3_sumo.policy_file import Policy, PolicyOutput
 from atd3_sumo.sumo.control.collision_rule import CollisionRule
 from atd3_sumo.sumo.control.distraction import GlanceProcess
 from atd3_sumo.sumo.control.failsafe import FailSafeConfig, apply_failsafes
@@ -108,6 +111,26 @@ VAR_ALLOWED_SPEED)."""
 ENVELOPE_MODES = ("handover", "allow")
 """What happens to a decision outside the training envelope: SUMO drives that step, or
 learned control is kept (and counted)."""
+ENVELOPE_RULES = ("auto", "box", "spread", "both")
+"""Which decisions are outside: the newest observation outside the training envelope's box
+('box'), the ensemble's members disagreeing beyond the policy's calibrated spread threshold
+('spread', reason ``uncertain``), either ('both'); 'auto': 'spread' for a policy that has a
+threshold, else 'box'."""
+
+
+def envelope_rule(rule: str, policy: Policy) -> str:
+    """The rule ``rule`` means for ``policy``: 'box', 'spread' or 'both'; a spread rule for
+    a policy without a threshold is a ValueError saying why."""
+    if rule not in ENVELOPE_RULES:
+        raise ValueError(f"envelope rule {rule!r} is not one of {ENVELOPE_RULES}")
+    if rule == "auto":
+        return "box" if policy.spread_threshold is None else "spread"
+    if rule != "box" and policy.spread_threshold is None:
+        why = ("a single network has no spread" if policy.members == 1
+               else "this ensemble was written without a spread threshold")
+        raise ValueError(f"envelope rule {rule!r} needs an ensemble policy with a calibrated "
+                         f"spread threshold: {why} (use 'box')")
+    return rule
 
 
 @dataclass(frozen=True)
@@ -120,7 +143,10 @@ class ControllerConfig:
     """Bounds on every learned acceleration."""
     envelope: str = "handover"
     """Decisions outside the policy's training envelope: 'handover' (SUMO drives that step,
-    reason out_of_envelope) or 'allow' (learned control, counted)."""
+    reason out_of_envelope or uncertain) or 'allow' (learned control, counted)."""
+    envelope_rule: str = "auto"
+    """Which decisions are outside (:data:`ENVELOPE_RULES`): the box of training values,
+    the ensemble's spread, or both; 'auto' takes the spread where the policy has one."""
     yield_lead_s: float = 2.0
     """SUMO takes a driver over this long (at its speed) before its braking distance to a
     link without priority, s (:mod:`atd3_sumo.sumo.control.right_of_way`)."""
@@ -130,6 +156,9 @@ class ControllerConfig:
     def __post_init__(self):
         if self.envelope not in ENVELOPE_MODES:
             raise ValueError(f"envelope mode {self.envelope!r} is not one of {ENVELOPE_MODES}")
+        if self.envelope_rule not in ENVELOPE_RULES:
+            raise ValueError(f"envelope rule {self.envelope_rule!r} is not one of "
+                             f"{ENVELOPE_RULES}")
         if not (self.yield_lead_s >= 0 and self.yield_margin_m >= 0):
             raise ValueError(f"yield_lead_s {self.yield_lead_s} and yield_margin_m "
                              f"{self.yield_margin_m} must not be negative")
@@ -155,6 +184,8 @@ class LearnedDriverController:
         self.corridor = corridor
         self.caps = caps
         self.config = config or ControllerConfig()
+        self.rule = envelope_rule(self.config.envelope_rule, policy)
+        """The envelope rule in force: 'box', 'spread' or 'both'."""
         self.collision_rule = collision_rule or CollisionRule()
         self.ballistic = bool(ballistic)
         self.dt_s = float(dt_s)
@@ -608,16 +639,23 @@ class LearnedDriverController:
         in_envelope = np.full(n, -1, np.int8)
         k = np.flatnonzero(ready)
         states = self.window[obs["slots"][k]]
-        envelope = self.policy.envelope
+        envelope = self.policy.envelope if self.rule != "spread" else None
+        handover = self.config.envelope == "handover"
         if envelope is not None and len(k):
             inside = envelope.contains(states[:, -1])
             in_envelope[k] = inside
-            if self.config.envelope == "handover":
+            if handover:
                 reason[k[~inside]] = "out_of_envelope"
                 k, states = k[inside], states[inside]
         if len(k):
             out = self.policy.act(states, self.driver_z[obs["slots"][k]]
                                   if self.policy.driver_dim else None)
+            if self.rule != "box":  # the members' spread: one more test of the same pass
+                sure = ~self.policy.spread_threshold.exceeds(out.spread_mps2)
+                in_envelope[k] = np.where(in_envelope[k] == 0, 0, sure)
+                if handover:
+                    reason[k[~sure]] = "uncertain"
+                    k, out = k[sure], _rows(out, sure)
             valid = np.isfinite(out.accel_mps2)
             if out.attention is not None:
                 valid &= np.isfinite(out.attention).all(axis=1)
@@ -704,3 +742,9 @@ class LearnedDriverController:
             "reason": reason.astype(str), "in_envelope": decision["in_envelope"],
             "hard_braking": hard,
         }
+
+
+def _rows(out: PolicyOutput, keep: np.ndarray) -> PolicyOutput:
+    """The rows ``keep`` of a policy's output."""
+    return PolicyOutput(*(None if a is None else a[keep]
+                          for a in (out.accel_mps2, out.attention, out.spread_mps2)))

@@ -7,7 +7,7 @@ uses at every step.
     from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 
     libsumo.start(["sumo", "-c", "motorway.sumocfg", "--seed", "7"])   # step length 0.1 s
-    drivers = LearnedDrivers(load_policy("policies/atd3_ngsim.pt"), vtypes=["car"], seed=7)
+    drivers = LearnedDrivers(load_policy("policies/atd3_ensemble.pt"), vtypes=["car"], seed=7)
     while libsumo.simulation.getMinExpectedNumber() > 0:
         libsumo.simulationStep()
         drivers.step()
@@ -315,7 +315,8 @@ class LearnedDrivers:
             "learned_control_steps": tally.learned_control_steps,
             "max_learned_at_once": tally.max_at_once,
             **tally.reasons(),
-            "envelope": envelope_summary(self.policy, controller.config.envelope, tally),
+            "envelope": envelope_summary(self.policy, controller.config.envelope,
+                                         controller.rule, tally),
             "window_breaks": {k: int(controller.window_breaks.get(k, 0))
                               for k in ("leader_changes", "lane_changes")},
             "glances": {"learned": controller.glances.glances_started,
@@ -350,21 +351,28 @@ def _option_files(sumo, option: str) -> list[Path]:
     return [Path(p) for p in sumo.simulation.getOption(option).replace(",", " ").split()]
 
 
-def envelope_summary(policy: Policy, mode: str, tally: RunTally) -> dict:
+def envelope_summary(policy: Policy, mode: str, rule: str, tally: RunTally) -> dict:
     """What was in force about the training envelope, and how many learned decisions fell
     inside it. ``decisions_tested`` are the decisions of warmed-up drivers with a leader;
-    under 'handover' the ones outside were driven by SUMO (reason out_of_envelope), under
-    'allow' the learned driver kept them."""
+    under 'handover' the ones outside were driven by SUMO (reason out_of_envelope for the
+    box, uncertain for the spread), under 'allow' the learned driver kept them. ``rule``:
+    the test in force, 'box', 'spread' or 'both'."""
     env = policy.envelope
-    if env is None:
+    if env is None and rule == "box":
         return {"in_force": "no envelope", "decisions_tested": 0}
     tested, inside = tally.decisions_tested, tally.decisions_inside
-    return {
-        "in_force": mode,
+    box = {} if env is None or rule == "spread" else {
         "features": list(FEATURES),
         "low": [float(x) for x in env.low],
         "high": [float(x) for x in env.high],
-        "bound_percentiles": list(env.bound_percentiles),
+        "bound_percentiles": list(env.bound_percentiles)}
+    spread = {} if rule == "box" else {
+        "spread_threshold_mps2": policy.spread_threshold.threshold_mps2}
+    return {
+        "in_force": mode,
+        "rule": rule,
+        **box,
+        **spread,
         "decisions_tested": tested,
         "decisions_inside": inside,
         "decisions_outside": tested - inside,
