@@ -17,8 +17,9 @@ import json
 from pathlib import Path
 
 from atd3_sumo.evaluation.envelope_share import envelope_share, read_trace
+from atd3_sumo.shipped import POLICY_PATH
 
-SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "atd3_ngsim.pt"
+SHIPPED = POLICY_PATH
 
 
 def main(argv: list[str] | None = None) -> None:

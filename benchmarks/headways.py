@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from atd3_sumo.shipped import POLICY_PATH
 from atd3_sumo.sumo.outputs.headways import (
     HeadwayConfig,
     HeadwaySampler,
@@ -40,7 +41,7 @@ from atd3_sumo.sumo.outputs.headways import (
 from atd3_sumo.sumo.scenario.description import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ROOT / "policies" / "atd3_ngsim.pt"
+SHIPPED = POLICY_PATH
 LEARNED_VTYPE = "learned"
 
 

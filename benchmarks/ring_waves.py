@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from atd3_sumo.evaluation.ring_waves import STOP_SPEED_MPS, WAVE_SD_MPS, measure_run
+from atd3_sumo.shipped import POLICY_PATH
 
-SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "atd3_ngsim.pt"
+SHIPPED = POLICY_PATH
 
 
 def plot(fields: dict, measures: dict, path: Path) -> None:

@@ -69,9 +69,11 @@ def test_shipped_policy_carries_the_envelope_of_its_training_drivers():
     from atd3_sumo.data.prepare import load_split
     from atd3_sumo.shipped import POLICY_PATH
 
-    policy = load_policy(POLICY_PATH)
+    # the default knows OpenACC's motorway speeds; NGSIM is congested: what the NGSIM-only
+    # file knows ends below both freeways' 65 mph limit
+    assert load_policy(POLICY_PATH).envelope.high[0] > 120 / 3.6
+    policy = load_policy(POLICY_PATH.with_name("atd3_ngsim.pt"))
     env = policy.envelope
-    # NGSIM is congested: what it knows ends below both freeways' 65 mph limit
     assert env.high[0] < 65 * MPH_TO_MPS
     assert env.contains(np.array([0.0, 0.0, 5.0]))  # standing still in a queue is known
     try:
@@ -79,7 +81,7 @@ def test_shipped_policy_carries_the_envelope_of_its_training_drivers():
     except FileNotFoundError:
         pytest.skip("no prepared cache (run `atd3-sumo data prepare`)")
     if train.digest() != policy.metadata.get("train_digest"):
-        pytest.skip("the prepared training split is not the shipped policy's")
+        pytest.skip("the prepared training split is not the NGSIM policy's")
     # every feature within [p0.1, p99.9] of the training rows: at most 0.6 % fall outside
     obs = np.stack([train.speed_mps, train.leader_speed_mps - train.speed_mps, train.gap_m],
                    axis=-1).reshape(-1, 3)

@@ -31,33 +31,54 @@ def _compare(now, stored, where: str = "metrics") -> None:
         assert now == stored, where
 
 
-@pytest.mark.slow
-def test_shipped_policy_reproduces_its_test_metrics(policy):
+@pytest.fixture(scope="module")
+def all_human_data(tmp_path_factory):
+    """NGSIM + OpenACC prepared as the NGSIM + OpenACC files' cards say."""
+    if not (OPENACC.is_dir() and default_source_dir().is_dir()):
+        pytest.skip(f"no NGSIM or OpenACC sources at {default_source_dir()}, {OPENACC}")
+    cache = tmp_path_factory.mktemp("all_human_data")
+    prepare([default_source_dir(), OPENACC], cache)
+    return cache
+
+
+def _reproduces(policy, cache) -> None:
     from atd3_sumo.evaluation.report import evaluate_by_site
 
+    # the sources are the shipped ones: another digest means ingestion changed under the file
+    assert load_split("train", cache).digest() == policy.metadata["train_digest"]
+    _compare(evaluate_by_site(policy, load_split("test", cache)),
+             policy.metadata["test_metrics"])
+
+
+@pytest.mark.slow
+def test_shipped_policy_reproduces_its_test_metrics(policy, all_human_data):
+    """The default (policies/atd3_ensemble.pt, an ensemble on NGSIM + OpenACC): one batched
+    pass of its members gives the stored metrics."""
+    assert policy.members > 1
+    _reproduces(policy, all_human_data)
+
+
+@pytest.mark.slow
+def test_motorway_policy_reproduces_its_test_metrics(all_human_data):
+    """policies/atd3_ngsim_openacc.pt, the named alternative of one network."""
+    from atd3_sumo.policy_file import load_policy
+    from atd3_sumo.shipped import POLICY_PATH
+
+    _reproduces(load_policy(POLICY_PATH.with_name("atd3_ngsim_openacc.pt")), all_human_data)
+
+
+@pytest.mark.slow
+def test_ngsim_policy_reproduces_its_test_metrics():
+    """policies/atd3_ngsim.pt, the NGSIM-only alternative, on the default prepared cache."""
+    from atd3_sumo.policy_file import load_policy
+    from atd3_sumo.shipped import POLICY_PATH
+
+    policy = load_policy(POLICY_PATH.with_name("atd3_ngsim.pt"))
     try:
         train = load_split("train")
     except FileNotFoundError:
         pytest.skip(f"no prepared cache at {default_cache_dir()} (run `atd3-sumo data prepare`)")
     if train.digest() != policy.metadata.get("train_digest"):
-        pytest.skip("the prepared training split is not the one the shipped policy was trained "
+        pytest.skip("the prepared training split is not the one the NGSIM policy was trained "
                     f"on (digest {train.digest()[:12]} != {policy.metadata.get('train_digest')})")
-    stored = policy.metadata["test_metrics"]
-    _compare(evaluate_by_site(policy, load_split("test")), stored)
-
-
-@pytest.mark.slow
-def test_motorway_policy_reproduces_its_test_metrics(tmp_path):
-    """policies/atd3_ngsim_openacc.pt on NGSIM + OpenACC, prepared here as its card says."""
-    from atd3_sumo.evaluation.report import evaluate_by_site
-    from atd3_sumo.policy_file import load_policy
-    from atd3_sumo.shipped import POLICY_PATH
-
-    if not (OPENACC.is_dir() and default_source_dir().is_dir()):
-        pytest.skip(f"no NGSIM or OpenACC sources at {default_source_dir()}, {OPENACC}")
-    prepare([default_source_dir(), OPENACC], tmp_path)
-    policy = load_policy(POLICY_PATH.with_name("atd3_ngsim_openacc.pt"))
-    # the sources are the shipped ones: another digest means ingestion changed under the file
-    assert load_split("train", tmp_path).digest() == policy.metadata["train_digest"]
-    _compare(evaluate_by_site(policy, load_split("test", tmp_path)),
-             policy.metadata["test_metrics"])
+    _reproduces(policy, default_cache_dir())

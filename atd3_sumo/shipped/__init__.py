@@ -36,5 +36,7 @@ _SHIPPED = CHECKOUT_DIR or _PACKAGE_DATA
 NETWORKS_DIR = _SHIPPED / "networks"
 """The shipped scenarios: one folder per scenario (``highway``, ``motorway``, ``ring``,
 ``ngsim_replay``)."""
-POLICY_PATH = _SHIPPED / "policies" / "atd3_ngsim.pt"
-"""The shipped ATD3 policy (its model card beside it, ``atd3_ngsim.md``)."""
+POLICY_PATH = _SHIPPED / "policies" / "atd3_ensemble.pt"
+"""The default ATD3 policy, for every road (its model card beside it, ``atd3_ensemble.md``):
+an ensemble trained on all the human data (NGSIM + OpenACC). The older single networks
+beside it, ``atd3_ngsim.pt`` and ``atd3_ngsim_openacc.pt``, are named alternatives."""

@@ -29,7 +29,7 @@ CASES = [
     ("policy_unknown_architecture", "evaluate {tmp}/arch_unknown.pt",
      "incompatible policy contents (unknown architecture 'transformer'"),
     ("policy_driver_vectors_of_another_length", "evaluate {tmp}/drivers_short.pt",
-     "driver vectors of length 3 do not fit an actor that reads 8"),
+     "driver vectors of length 3 do not fit an actor that reads 32"),
     ("policy_weights_of_another_architecture", "run ring --policy {tmp}/arch_mlp.pt --out {tmp}/o",
      "the weights do not fit a 'mlp' actor of hidden size 64 (the file's architecture and "
      "weights disagree)"),

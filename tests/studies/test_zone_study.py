@@ -315,10 +315,14 @@ def test_cli_rejects_bad_study_input(merge, tmp_path, capsys):
     assert "before the start of the road" in capsys.readouterr().err
     assert main(["zones", "highway", "--settle", "15", "--out", out]) == 2
     assert "multiple of the detector period" in capsys.readouterr().err
-    # the motorway's overlay names its policy, and the study says so before it checks
-    assert main(["zones", "motorway", "--offsets", "200", "--out", out]) == 2
+    # an overlay that names its policy: the study says so before it checks
+    named = merge.config.parent / "named.overlay.json"
+    named.write_text(json.dumps({**json.loads(merge.overlay.read_text()),
+                                 "policy": str(SHIPPED_POLICY.with_name("atd3_ngsim.pt"))}))
+    assert main(["zones", str(merge.config), "--overlay", str(named), "--offsets", "200",
+                 "--out", out]) == 2
     err = capsys.readouterr().err
-    assert "learned drivers: " in err and "atd3_ngsim_openacc.pt (named by" in err
+    assert "learned drivers: " in err and "atd3_ngsim.pt (named by" in err
     assert "before the start of the road" in err
     assert main(["zones", "nowhere.sumocfg", "--out", out]) == 2
     assert "no scenario" in capsys.readouterr().err

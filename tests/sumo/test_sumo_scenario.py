@@ -131,8 +131,9 @@ def test_a_scenario_names_its_policy_relative_to_its_folder(tmp_path):
     from atd3_sumo.shipped import POLICY_PATH
 
     motorway = POLICY_PATH.with_name("atd3_ngsim_openacc.pt")
-    assert load_scenario("motorway").policy_path == motorway.resolve()
-    assert load_scenario("highway").policy_path is None  # the shipped default
+    # no shipped scenario needs a file of its own: every one takes the default
+    assert all(load_scenario(name).policy_path is None
+               for name in ("highway", "motorway", "ring", "ngsim_replay"))
     shutil.copy(motorway, tmp_path / "mine.pt")
     d = _copy(tmp_path, lambda r: r.update(policy="../mine.pt"))
     assert load_scenario(d).policy_path == (tmp_path / "mine.pt").resolve()
@@ -269,14 +270,14 @@ def test_glances_match_the_literature_defaults():
     assert 0.45 < mean_s < ad.glance_mean_s + 0.1
 
 
-def test_motorway_lies_in_the_openacc_policys_regime(policy):
-    """The motorway's limit (120 km/h) and zone speed lie inside the envelope of the policy
-    trained on NGSIM + OpenACC, and beyond the NGSIM-only default's."""
+def test_motorway_lies_in_the_default_policys_regime(policy):
+    """The motorway's limit (120 km/h) and zone speed lie inside the envelope of the default
+    (trained on NGSIM + OpenACC), and beyond the NGSIM-only alternative's."""
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.shipped import POLICY_PATH
 
     s, net, z = _merge_scenario("motorway")
-    fast = load_policy(POLICY_PATH.with_name("atd3_ngsim_openacc.pt"))
+    ngsim = load_policy(POLICY_PATH.with_name("atd3_ngsim.pt"))
     top = max(lane.getSpeed() for e in net.getEdges() for lane in e.getLanes())
-    assert top <= fast.envelope.high[0] and fast.envelope.low[0] < z.speed_mps < top
-    assert policy.envelope.high[0] < z.speed_mps
+    assert top <= policy.envelope.high[0] and policy.envelope.low[0] < z.speed_mps < top
+    assert ngsim.envelope.high[0] < z.speed_mps

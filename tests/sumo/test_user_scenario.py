@@ -249,7 +249,7 @@ def test_the_overlay_names_the_policy_and_policy_overrides_it(ramps, tmp_path, c
 
     (tmp_path / "drivers").mkdir()
     mine = tmp_path / "drivers" / "mine.pt"
-    shutil.copy(POLICY_PATH.with_name("atd3_ngsim_openacc.pt"), mine)
+    shutil.copy(POLICY_PATH.with_name("atd3_ngsim.pt"), mine)
     overlay = tmp_path / "o.json"
     overlay.write_text(json.dumps({"policy": "drivers/mine.pt"}))  # relative to the overlay
     run = ["run", str(ramps), "--learned-vtype", "car", "--overlay", str(overlay),
@@ -262,10 +262,9 @@ def test_the_overlay_names_the_policy_and_policy_overrides_it(ramps, tmp_path, c
     # the same run with the file the overlay names, and another with the default: the named
     # policy drove (drawn drivers come from its population, not the default's)
     a, b = (json.loads((tmp_path / x / "summary.json").read_text()) for x in "ab")
-    assert (a["learned_drivers"]["population"], b["learned_drivers"]["population"]) == (179, 171)
+    assert (a["learned_drivers"]["population"], b["learned_drivers"]["population"]) == (171, 179)
     # and the summary tells the two files apart
     assert a["policy"]["train_digest"] != b["policy"]["train_digest"]
-    assert (a["policy"]["seed"], b["policy"]["seed"]) == (1, 0)
 
 
 @pytest.mark.sumo
@@ -389,42 +388,57 @@ def drive_ramps(sumo, cfg, policy, label=None):
     return drivers.traces(), subscribed
 
 
-@pytest.mark.sumo
-def test_every_handle_a_sumo_user_holds_gives_libsumos_traces(ramps, policy, policy_path,
-                                                             tmp_path):
-    """libsumo, the traci module over the socket (the sumo-gui path), a labelled traci
-    Connection (sumo-rl's, a second client's) and the traci module under LIBSUMO_AS_TRACI
-    (its own process: the variable is read when traci is first imported) drive the same
-    loop to the same traces; over the socket each learned vehicle is read through one
-    subscription, in process through none."""
-    import libsumo
-    import traci
-
-    from atd3_sumo.sumo.control.controller import OBSERVED_VARS
-
-    traces, subscribed = {}, {}
-    for name, sumo, label in (("libsumo", libsumo, None), ("traci", traci, None),
-                              ("connection", traci, "atd3-test")):
-        traces[name], subscribed[name] = drive_ramps(sumo, ramps, policy, label)
-    out = tmp_path / "as_traci.parquet"
-    script = (f"import sys, importlib.util, traci; from atd3_sumo import load_policy\n"
+def _drive_in_a_fresh_process(handle: str, ramps, policy_path, out: Path) -> dict:
+    """:func:`drive_ramps` through ``handle`` ('libsumo', 'traci', 'connection' or
+    'libsumo_as_traci') in an interpreter of its own; its traces are written to ``out``,
+    and it returns the subscription results of each learned vehicle."""
+    sumo, label = {"libsumo": ("libsumo", None), "traci": ("traci", None),
+                   "connection": ("traci", "atd3-test"),
+                   "libsumo_as_traci": ("traci", None)}[handle]
+    script = (f"import json, sys, importlib.util, {sumo}; from atd3_sumo import load_policy\n"
               f"spec = importlib.util.spec_from_file_location('t', {__file__!r})\n"
               f"t = importlib.util.module_from_spec(spec); spec.loader.exec_module(t)\n"
-              f"assert traci.isLibsumo()\n"
-              f"tr, sub = t.drive_ramps(traci, {str(ramps)!r}, load_policy({str(policy_path)!r}))\n"
-              f"assert not any(sub.values()), sub\n"
-              f"tr.to_parquet({str(out)!r})\n")
-    env = {**os.environ, "LIBSUMO_AS_TRACI": "quiet"}
+              f"tr, sub = t.drive_ramps({sumo}, {str(ramps)!r}, "
+              f"load_policy({str(policy_path)!r}), {label!r})\n"
+              f"tr.to_parquet({str(out)!r})\n"
+              f"print(json.dumps({{'libsumo': {sumo}.__name__ == 'libsumo' or "
+              f"{sumo}.isLibsumo(), 'sub': {{v: sorted(r) for v, r in sub.items()}}}}))\n")
+    env = {**os.environ}
+    env.pop("LIBSUMO_AS_TRACI", None)
+    if handle == "libsumo_as_traci":
+        env["LIBSUMO_AS_TRACI"] = "quiet"  # read when traci is first imported
     done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                           text=True, cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0, done.stderr[-3000:]
-    traces["libsumo_as_traci"] = pd.read_parquet(out)
+    said = json.loads(done.stdout.strip().splitlines()[-1])
+    assert said["libsumo"] == (handle in ("libsumo", "libsumo_as_traci")), handle
+    return said["sub"]
+
+
+@pytest.mark.sumo
+def test_every_handle_a_sumo_user_holds_gives_libsumos_traces(ramps, policy_path, tmp_path):
+    """libsumo, the traci module over the socket (the sumo-gui path), a labelled traci
+    Connection (sumo-rl's, a second client's) and the traci module under LIBSUMO_AS_TRACI
+    drive the same loop to the same traces; over the socket each learned vehicle is read
+    through one subscription, in process through none. Each runs in a fresh interpreter, as
+    a user's script does (torch's last digits may differ in a process that has run other
+    work first)."""
+    from atd3_sumo.sumo.control.controller import OBSERVED_VARS
+
+    traces, subscribed = {}, {}
+    for name in ("libsumo", "traci", "connection", "libsumo_as_traci"):
+        out = tmp_path / f"{name}.parquet"
+        subscribed[name] = _drive_in_a_fresh_process(name, ramps, policy_path, out)
+        traces[name] = pd.read_parquet(out)
     assert len(traces["libsumo"]) > 100
     for name in ("traci", "connection", "libsumo_as_traci"):
         pd.testing.assert_frame_equal(traces["libsumo"], traces[name], obj=name)
+    wanted = sorted(str(x) for x in OBSERVED_VARS)
     for name in ("traci", "connection"):
-        assert all(set(r) == set(OBSERVED_VARS) for r in subscribed[name].values())
-    assert not any(subscribed["libsumo"].values())
+        assert subscribed[name] and all(
+            sorted(map(str, r)) == wanted for r in subscribed[name].values())
+    assert not any(subscribed["libsumo"].values()) and \
+        not any(subscribed["libsumo_as_traci"].values())
 
 
 @pytest.mark.sumo
