@@ -20,7 +20,8 @@ Each configuration runs twice, and the two are reported apart:
   junction overlaps checked (``--collision.check-junctions``), collisions only warned.
 
     .venv/bin/python benchmarks/junction_safety.py CFG [--share 0.3] [--seed 0]
-        [--duration 900] [--rules own_rule physical_contact] [--json out.json]
+        [--duration 900] [--rules own_rule physical_contact] [--envelope-rule auto]
+        [--json out.json]
 """
 
 from __future__ import annotations
@@ -44,9 +45,13 @@ RULES = {"own_rule": [],
 
 
 def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
-            policy_path: Path = POLICY_PATH, rule: str = "own_rule") -> dict:
-    """One run's counts (see the module docstring) under the collision settings ``rule``."""
+            policy_path: Path = POLICY_PATH, rule: str = "own_rule",
+            envelope_rule: str = "auto") -> dict:
+    """One run's counts (see the module docstring) under the collision settings ``rule``
+    and the learned drivers' ``envelope_rule``."""
     import libsumo
+
+    from atd3_sumo.sumo.control.controller import ControllerConfig
 
     command = ["sumo", "-c", str(cfg), "--seed", str(seed), "--step-length", "0.1",
                *RULES[rule], "--no-step-log", "true", "--duration-log.disable", "true",
@@ -61,7 +66,8 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
     with one_torch_thread():
         libsumo.start(command)
         try:
-            drivers = LearnedDrivers(policy, share=share, seed=seed, device_param=False)
+            drivers = LearnedDrivers(policy, share=share, seed=seed, device_param=False,
+                                     config=ControllerConfig(envelope_rule=envelope_rule))
             v = libsumo.vehicle
             learned = set()
             while libsumo.simulation.getMinExpectedNumber() > 0 and (
@@ -90,6 +96,7 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
     steps = summary["learned_vehicle_steps"]
     return {
         "configuration": str(cfg), "share": share, "seed": seed, "rule": rule,
+        "envelope_rule": summary["envelope"].get("rule"),
         "collision_definition": definition, "step_method": summary["step_method"],
         "vehicles": summary["vehicles"], "learned_vehicles": summary["learned_vehicles"],
         "stop_lines_passed": entries.passed,
@@ -146,10 +153,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--policy", type=Path, default=POLICY_PATH)
     ap.add_argument("--rules", nargs="+", choices=sorted(RULES), default=list(RULES),
                     help="collision settings to run under (default: both, one run each)")
+    ap.add_argument("--envelope-rule", default="auto",
+                    choices=("auto", "box", "spread", "both"),
+                    help="the learned drivers' envelope rule (default auto)")
     ap.add_argument("--json", type=Path, help="also write the result here")
     args = ap.parse_args(argv)
     result = {rule: measure(args.cfg.resolve(), args.share, args.seed, args.duration,
-                            args.policy, rule) for rule in args.rules}
+                            args.policy, rule, args.envelope_rule) for rule in args.rules}
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:
