@@ -380,7 +380,8 @@ class LearnedDriverController:
     def step(self, time_s: float, interval_s: float | None = None) -> dict:
         """Observe, decide and command every learned driver (after :meth:`sync`); returns
         this step's columns: the trace columns (:mod:`atd3_sumo.sumo.outputs.traces`) plus
-        ``in_envelope`` (int8: 1 inside, 0 outside, -1 not a decision) and ``hard_braking``
+        ``in_envelope`` (int8: 1 inside, 0 outside by the rule in force, :attr:`rule`; -1 not
+        a decision) and ``hard_braking``
         (a learned decision braking harder than the vehicle type's ``decel``).
         ``interval_s``: how long the commands must last, s: the SUMO steps until the next
         call (default one step); the fail-safes bound the acceleration for that long."""
