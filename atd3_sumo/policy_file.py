@@ -127,7 +127,7 @@ class Policy:
             return PolicyOutput(accel.numpy().astype(np.float64),
                                 None if beta is None else beta.numpy().astype(np.float64))
         each, beta = self.actor.member_outputs(x, z)
-        accel = each.mean(dim=0) if self.combine == "mean" else each.median(dim=0).values
+        accel = self.actor.join(each)
         return PolicyOutput(accel.numpy().astype(np.float64),
                             None if beta is None else beta.mean(dim=0).numpy().astype(np.float64),
                             each.std(dim=0, unbiased=False).numpy().astype(np.float64))
@@ -190,8 +190,8 @@ def ensemble_policy(members: list[Policy], combine: str = "mean") -> Policy:
         ids = tuple(sorted(site_of))
         d = first.driver_dim
         z = np.zeros((len(ids), len(members) * d), np.float32)
+        row = {x: i for i, x in enumerate(ids)}
         for k, m in enumerate(members):
-            row = {x: i for i, x in enumerate(ids)}
             z[[row[x] for x in m.drivers.driver_ids], k * d:(k + 1) * d] = m.drivers.z
         drivers = DriverPopulation(ids, tuple(site_of[x] for x in ids), z)
     actor = ensemble_of([m.actor for m in members], first.spec, combine)

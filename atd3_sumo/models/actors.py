@@ -196,7 +196,8 @@ class EnsembleActor(nn.Module):
     measured slower at 1,000 vehicles (55 against 39 ms for four members of hidden 32, and
     145 against 118 ms for hidden 64; equal at 100): the pass is bound by its element-wise
     tanh, which K members need either way, and the stepped recurrence loses the RNN
-    kernel (benchmarks/ensemble_pass.py measures the shipped file). A driver-conditioned
+    kernel (an experiment since removed; benchmarks/ensemble_pass.py times the shipped
+    members against one network). A driver-conditioned
     ensemble reads z of length K·D: member k reads its slice ``z[:, k·D:(k+1)·D]``, since
     every member learned its own vector for each driver.
     """
@@ -211,9 +212,13 @@ class EnsembleActor(nn.Module):
 
     def forward(self, states: torch.Tensor, z: torch.Tensor | None = None):
         accel, beta = self.member_outputs(states, z)
-        joined = (accel.mean(dim=0) if self.spec.ensemble_combine == "mean"
-                  else accel.median(dim=0).values)
-        return joined, None if beta is None else beta.mean(dim=0)
+        return self.join(accel), None if beta is None else beta.mean(dim=0)
+
+    def join(self, accel: torch.Tensor) -> torch.Tensor:
+        """The decision of the members' accelerations (K, B): their ``ensemble_combine``."""
+        if self.spec.ensemble_combine == "mean":
+            return accel.mean(dim=0)
+        return accel.median(dim=0).values
 
     def member_outputs(self, states: torch.Tensor, z: torch.Tensor | None = None):
         """Every member's acceleration (K, B), m/s², and β (K, B, T) or None."""
