@@ -86,6 +86,20 @@ def attention_entropy(beta: np.ndarray) -> np.ndarray:
     return -np.sum(b * np.log(b), axis=-1)
 
 
+def _tanh_in_place(x: torch.Tensor) -> torch.Tensor:
+    """tanh of ``x``, written into ``x``, for tensors that need no gradient.
+
+    On the CPU through NumPy: torch 2.13's float tanh is not vectorised (about 3 ns per
+    element on this project's machines against 0.3 ns for NumPy's), and an attention
+    actor's decision is more than a third tanh. The two agree to 1 ulp.
+    """
+    if x.device.type == "cpu" and x.is_contiguous():
+        a = x.numpy()
+        np.tanh(a, out=a)
+        return x
+    return x.tanh_()
+
+
 class AttentionActor(nn.Module):
     """The ATD3 actor (paper Eqs. 10-14).
 
@@ -95,39 +109,72 @@ class AttentionActor(nn.Module):
     With ``spec.driver_dim`` = D > 0 (the 'attention-driver' architecture) the driver vector
     z is read twice: beside every observation by the encoder, [obs_j; z], so that what the
     driver attends to may depend on who drives, and beside the context by the head, [c; z].
+
+    Where gradients are needed (training) the recurrence is torch's fused RNN. A decision
+    that needs none (evaluation, SUMO) steps the same weights itself, in place, with a
+    vectorised tanh (:func:`_tanh_in_place`): about twice as fast on the CPU, equal to the
+    fused pass to about 1e-6 m/s² (tests/models/test_actors.py).
     """
 
     def __init__(self, spec: ActorSpec):
         super().__init__()
         self.spec = spec
         h, d = spec.hidden_size, spec.driver_dim
-        self.encoder = nn.RNN(N_FEATURES + d, h, nonlinearity="tanh", batch_first=True)
+        # time-major, so that both passes hold the hidden states as (T, B, H)
+        self.encoder = nn.RNN(N_FEATURES + d, h, nonlinearity="tanh")
         self.w1 = nn.Linear(2 * h, h)
         self.w2 = nn.Linear(h, 1, bias=False)
         self.head = nn.Linear(h + d, 1)
 
     def forward(self, states: torch.Tensor, z: torch.Tensor | None = None):
-        states = states[:, -self.spec.history_steps :]
+        obs = states[:, -self.spec.history_steps :].transpose(0, 1)  # (T, B, 3)
         d = self.spec.driver_dim
-        if d:
-            if z is None:
-                z = states.new_zeros(states.shape[0], d)
-            states = torch.cat([states, z[:, None].expand(-1, states.shape[1], -1)], dim=-1)
-        elif z is not None:
+        if d and z is None:
+            z = obs.new_zeros(obs.shape[1], d)
+        elif z is not None and not d:
             raise ValueError("this actor is not driver-conditioned: it takes no z")
-        hidden, _ = self.encoder(states)  # (B, T, H)
+        if torch.is_grad_enabled():
+            hidden = self._encode_fused(obs, z)
+            tanh = torch.tanh
+        else:
+            hidden = self._encode_in_place(obs, z)
+            tanh = _tanh_in_place
+        t, b, h = hidden.shape
         # W1 [h_f; h_j] = W1_f h_f + W1_j h_j + b: the h_f half once per state, not per step
-        h = hidden.shape[-1]
         w_final, w_step = self.w1.weight[:, :h], self.w1.weight[:, h:]
-        pre = (hidden[:, -1] @ w_final.T + self.w1.bias)[:, None] + hidden @ w_step.T
-        scores = self.w2(torch.tanh(pre)).squeeze(-1)
-        beta = torch.softmax(scores, dim=-1)
-        context = torch.einsum("bt,bth->bh", beta, hidden)
+        pre = (hidden.reshape(t * b, h) @ w_step.T).view(t, b, h)
+        pre += torch.addmm(self.w1.bias, hidden[-1], w_final.T)
+        scores = (tanh(pre).reshape(t * b, h) @ self.w2.weight.T).view(t, b)
+        beta = torch.softmax(scores, dim=0)
+        context = hidden[0] * beta[0, :, None]  # Σ_j β_j h_j, a step at a time: no (T, B, H)
+        for j in range(1, t):                      # temporary, and torch's einsum over a
+            context.addcmul_(hidden[j], beta[j, :, None])  # batch of 1,000 loops in C++
         if d:
             context = torch.cat([context, z], dim=-1)
         accel = bounded_accel(self.head(context).squeeze(-1),
                               self.spec.accel_min_mps2, self.spec.accel_max_mps2)
-        return accel, beta
+        return accel, beta.T
+
+    def _encode_fused(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
+        """Hidden states (T, B, H) through torch's RNN (differentiable)."""
+        if z is not None:
+            obs = torch.cat([obs, z[None].expand(obs.shape[0], -1, -1)], dim=-1)
+        return self.encoder(obs)[0]
+
+    def _encode_in_place(self, obs: torch.Tensor, z: torch.Tensor | None) -> torch.Tensor:
+        """The same hidden states, the recurrence stepped in one buffer (no gradient)."""
+        rnn, f = self.encoder, obs.shape[-1]
+        w_in, w_rec = rnn.weight_ih_l0, rnn.weight_hh_l0
+        bias = rnn.bias_ih_l0 + rnn.bias_hh_l0
+        if z is not None:  # z is the same at every step: its projection once per state
+            bias = torch.addmm(bias, z, w_in[:, f:].T)
+        hidden = obs @ w_in[:, :f].T
+        hidden += bias
+        _tanh_in_place(hidden[0])
+        for j in range(1, len(hidden)):
+            hidden[j].addmm_(hidden[j - 1], w_rec.T)
+            _tanh_in_place(hidden[j])
+        return hidden
 
 
 class MLPActor(nn.Module):
