@@ -6,7 +6,9 @@ Runs the configuration with libsumo and
 learned drivers) and counts, for learned and for SUMO-driven vehicles alike, the passages
 of a signal's stop line on red or red-yellow
 (:class:`~atd3_sumo.sumo.control.right_of_way.SignalEntries`, every vehicle read every step; a
-vehicle SUMO teleports, e.g. past the junction after a collision, is no passage) and the
+vehicle SUMO teleports, e.g. past the junction after a collision, is no passage; a learned
+driver counts as learned whoever controls it then, and ``red_entries_under_learned_control``
+counts, from the controller, those made while the learned policy was in control) and the
 collisions; for the learned drivers also the share of their vehicle-steps under learned
 control (of all, and of those following a leader after the warm-up) and the hand-overs
 and fail-safe interventions by reason. The step length is 0.1 s, overriding the
@@ -101,6 +103,8 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
         "vehicles": summary["vehicles"], "learned_vehicles": summary["learned_vehicles"],
         "stop_lines_passed": entries.passed,
         "red_entries_learned": red_by["learned"], "red_entries_sumo": red_by["sumo"],
+        "red_entries_under_learned_control":
+            summary["signals"]["red_entries_under_learned_control"],
         "collisions": summary["collisions"],
         "collisions_involving_learned": summary["collisions_involving_learned"],
         **collisions,

@@ -176,6 +176,15 @@ def test_signal_entries_count_passages_at_the_state_in_force():
     entries.update("b", ("t", 0, 0.4, "r"), 1.4, state_of)
     states[("t", 0)] = "G"
     assert not entries.update("b", None, 1.4, state_of) and entries.passed == 2
+    # standing 0.14 m short of the line on red, then a lane change to its neighbour (another
+    # link of the same signal, the line as near): no passage (ingolstadt7 showed one)
+    states[("t", 0)] = states[("t", 1)] = "r"
+    entries.update("c", ("t", 0, 0.14, "r"), 0.51, state_of)
+    assert not entries.update("c", ("t", 1, 0.14, "r"), 0.51, state_of)
+    assert entries.passed == 2 and len(entries.on_red) == 1
+    # from the line onto the next signal's approach: a passage, on red
+    assert entries.update("c", ("u", 0, 80.0, "G"), 0.51, state_of)
+    assert entries.passed == 3 and entries.on_red[-1] == ("c", "t", 1)
 
 
 def test_vehicle_limits_bound_the_command_by_hand():

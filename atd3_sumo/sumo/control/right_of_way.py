@@ -66,6 +66,12 @@ def stops_at_signal(state, dist_m, speed_mps, decel_mps2, emergency_decel_mps2,
     return ((red | (yellow & np.asarray(stopping))) & possible) | (yellow & comfortable)
 
 
+LINE_TOLERANCE_M = 0.5
+"""How much farther than before a signal's line may be, read from a neighbouring lane, for
+:class:`SignalEntries` to take a change of link as a lane change, m (lanes' stop lines of
+one edge are level, up to their geometry's rounding)."""
+
+
 def step_reach_m(speed_mps, accel_mps2, dt_s: float):
     """The farthest a vehicle can travel in the coming ``dt_s`` (at its vType's accel), plus
     0.5 m: how near a stop line must be for :class:`SignalEntries` to count a passage, m."""
@@ -100,14 +106,16 @@ class SignalEntries:
     a step's travel, passed that stop line during the step, at the state its link showed
     then (``state_of(tls, index)``, read after the step: SUMO switches its signals before
     it moves the vehicles). A change farther from the line is a lane change or a new route,
-    not a passage."""
+    not a passage; so is a change to another link of the same signal no farther away than
+    the line was: a lane change in front of it (each lane has its own link index), which
+    SUMO also makes standing, a few decimetres short of the line."""
 
     def __init__(self):
         self.passed = 0
         """Stop lines passed."""
         self.on_red: list[tuple[str, str, int]] = []
         """(vehicle, signal id, link index) of every passage on red or red-yellow."""
-        self._last: dict[str, tuple[str, int, float]] = {}
+        self._last: dict[str, tuple[str, int, float, float]] = {}
 
     def update(self, vehicle: str, next_tls, reach_m: float, state_of) -> bool:
         """Record a vehicle's next-signal entry ``next_tls`` ((id, link index, distance m,
@@ -116,9 +124,12 @@ class SignalEntries:
         before = self._last.pop(vehicle, None)
         now = None if next_tls is None else (next_tls[0], int(next_tls[1]))
         if now is not None:
-            self._last[vehicle] = (*now, float(next_tls[2]) - reach_m)
+            distance_m = float(next_tls[2])
+            self._last[vehicle] = (*now, distance_m - reach_m, distance_m)
         if before is None or before[:2] == now or before[2] > 0:
             return False
+        if now is not None and now[0] == before[0] and distance_m <= before[3] + LINE_TOLERANCE_M:
+            return False  # the same signal's line, still ahead: a lane change before it
         self.passed += 1
         if state_of(*before[:2]) in RED_STATES:
             self.on_red.append((vehicle, *before[:2]))
