@@ -10,6 +10,7 @@ from pathlib import Path
 
 from atd3_sumo.cli import options
 from atd3_sumo.driver_population import PROTOCOLS
+from atd3_sumo.training.overrides import merged
 
 TRAINERS = ("closed-loop", "population", "ensemble", "closed-loop+td3", "td3")
 """closed-loop: the ATD3 actor trained on full-horizon closed-loop rollouts; population: the
@@ -112,8 +113,11 @@ def _train(args) -> int:
             raise TypeError("the file holds no JSON object")
     except (TypeError, ValueError) as exc:  # not JSON, not an object
         raise ValueError(f"--config {args.config}: not a configuration ({exc})") from exc
-    configs = None if args.trainer == "ensemble" else _stage_configs(args, overrides)
-    ensemble = _ensemble_config(args, overrides) if configs is None else None
+    try:
+        configs = None if args.trainer == "ensemble" else _stage_configs(args, overrides)
+        ensemble = _ensemble_config(args, overrides) if configs is None else None
+    except ValueError as exc:
+        raise ValueError(f"--config {args.config}: {exc}") from exc
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -153,21 +157,6 @@ def _train(args) -> int:
     return 0
 
 
-def _merged(base: dict, overrides) -> dict:
-    """``base`` with ``overrides``, a nested section (such as ``loss``) merged key by key, so
-    that overriding one loss weight keeps the recipe's others."""
-    if not isinstance(overrides, dict):
-        raise ValueError(f"--config: a configuration must be a JSON object, got {overrides!r}")
-    merged = dict(base)
-    for key, value in overrides.items():
-        if isinstance(base.get(key), dict):
-            if not isinstance(value, dict):
-                raise ValueError(f"--config: {key!r} must be a JSON object, got {value!r}")
-            value = {**base[key], **value}
-        merged[key] = value
-    return merged
-
-
 def _stage_configs(args, overrides: dict):
     """The closed-loop config (None without that stage) and the TD3 fields (None without
     TD3) of ``args.trainer``; a --config a stage would refuse raises ValueError here,
@@ -179,14 +168,14 @@ def _stage_configs(args, overrides: dict):
     cl, td3 = None, None
     if args.trainer.startswith("closed-loop") or args.trainer == "population":
         base = population_recipe() if args.trainer == "population" else ClosedLoopConfig()
-        cl = ClosedLoopConfig.from_dict(_merged(base.to_dict(),
+        cl = ClosedLoopConfig.from_dict(merged(base.to_dict(),
                                                 overrides.get("closed_loop", {}) if both
                                                 else overrides))
         if args.seed is not None:
             cl = replace(cl, seed=args.seed)
     if args.trainer.endswith("td3"):
         td3 = overrides.get("td3", {}) if both else overrides
-        TD3Config.from_dict(_merged(TD3Config().to_dict(), td3))
+        TD3Config.from_dict(merged(TD3Config().to_dict(), td3))
     return cl, td3
 
 
@@ -256,7 +245,7 @@ def _train_stages(args, cl_config, td3_fields, train, validation, stop):
     if td3_fields is not None:
         base = (TD3Config.from_closed_loop(actor=policy.spec) if policy is not None
                 else TD3Config())
-        config = TD3Config.from_dict(_merged(base.to_dict(), td3_fields))
+        config = TD3Config.from_dict(merged(base.to_dict(), td3_fields))
         if args.seed is not None:
             config = replace(config, seed=args.seed)
         if args.epochs is not None:

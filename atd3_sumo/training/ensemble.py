@@ -49,6 +49,7 @@ from atd3_sumo.training.closed_loop import (
     train_closed_loop,
     window_source,
 )
+from atd3_sumo.training.overrides import merged
 
 
 def _member_recipe() -> ClosedLoopConfig:
@@ -100,12 +101,9 @@ class EnsembleConfig:
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise ValueError(f"unknown ensemble config keys: {sorted(unknown)}")
-        base = _member_recipe().to_dict()
-        overrides = d.pop("member", {})
-        for key, value in overrides.items():  # a nested section merges key by key
-            base[key] = {**base[key], **value} if isinstance(base.get(key), dict) else value
+        member = merged(_member_recipe().to_dict(), d.pop("member", {}))
         try:
-            return cls(member=ClosedLoopConfig.from_dict(base), **d)
+            return cls(member=ClosedLoopConfig.from_dict(member), **d)
         except TypeError as exc:
             raise ValueError(f"not an ensemble configuration: {exc}") from exc
 

@@ -180,12 +180,12 @@ def test_missing_policy_is_a_clear_error(tmp_path, capsys):
 
 
 def test_config_sections_merge_key_by_key_and_refuse_non_objects():
-    from atd3_sumo.cli.learn_cmd import _merged
+    from atd3_sumo.training.overrides import merged
 
     base = {"seed": 0, "loss": {"barrier_gap_m": 0.5, "fluctuation_weight": 0.0}}
-    assert _merged(base, {"loss": {"fluctuation_weight": 0.1}, "seed": 2}) == {
+    assert merged(base, {"loss": {"fluctuation_weight": 0.1}, "seed": 2}) == {
         "seed": 2, "loss": {"barrier_gap_m": 0.5, "fluctuation_weight": 0.1}}
     with pytest.raises(ValueError, match="'loss' must be a JSON object"):
-        _merged(base, {"loss": None})
+        merged(base, {"loss": None})
     with pytest.raises(ValueError, match="must be a JSON object"):
-        _merged(base, None)
+        merged(base, None)

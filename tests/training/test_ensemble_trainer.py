@@ -51,6 +51,18 @@ def test_bad_ensemble_configs_are_refused():
         EnsembleConfig.from_dict({"member_count": 3})
     with pytest.raises(ValueError, match="spread_percentile"):
         EnsembleConfig.from_dict({"spread_percentile": 100})
+    with pytest.raises(ValueError, match="'loss' must be a JSON object"):
+        EnsembleConfig.from_dict({"member": {"loss": 0.5}})
+    with pytest.raises(ValueError, match="a configuration must be a JSON object"):
+        EnsembleConfig.from_dict({"member": [1]})
+
+
+def test_a_member_override_keeps_the_recipes_other_fields():
+    config = EnsembleConfig.from_dict({"member": {"loss": {"fluctuation_weight": 0.25}}})
+    recipe = EnsembleConfig().member
+    assert config.member.loss.fluctuation_weight == 0.25
+    assert config.member.loss.barrier_gap_m == recipe.loss.barrier_gap_m
+    assert config.member.actor == recipe.actor
 
 
 @pytest.mark.skipif(not NGSIM.is_dir(), reason=f"no NGSIM data at {NGSIM}")
