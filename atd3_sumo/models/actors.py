@@ -237,14 +237,13 @@ class EnsembleActor(nn.Module):
     a distribution). The members' disagreement is their spread
     (:meth:`member_outputs`).
 
-    The members run one after another, each through its own network's pass (for the
-    attention actor, torch's fused RNN kernel). A single batched pass over a member axis
-    (the members' weights stacked, one batched matrix product per recurrent step) was
-    measured slower at 1,000 vehicles (55 against 39 ms for four members of hidden 32, and
-    145 against 118 ms for hidden 64; equal at 100): the pass is bound by its element-wise
-    tanh, which K members need either way, and the stepped recurrence loses the RNN
-    kernel (an experiment since removed; benchmarks/ensemble_pass.py times the shipped
-    members against one network). A driver-conditioned
+    The members run one after another, each through its own network's pass. A single
+    batched pass over a member axis (the members' weights stacked, one batched matrix
+    product per recurrent step) was measured slower at 1,000 vehicles (55 against 39 ms for
+    four members of hidden 32, 145 against 118 ms for hidden 64; an experiment since
+    removed), and K members need K members' matrix products either way, which are now most
+    of a decision (benchmarks/ensemble_pass.py times the members against one network).
+    A driver-conditioned
     ensemble reads z of length K·D: member k reads its slice ``z[:, k·D:(k+1)·D]``, since
     every member learned its own vector for each driver.
     """
