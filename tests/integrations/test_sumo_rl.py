@@ -78,6 +78,29 @@ def test_cologne1_single_agent_two_episodes(policy):
 
 
 @pytest.mark.sumo
+@pytest.mark.slow
+def test_a_vehicle_handed_back_too_near_its_collision_gap_stays_with_sumo(policy):
+    """cologne1 at 7:00, every vehicle learned, fixed time, seed 9 (the sumo-rl study's
+    one collision before ``too_close``): SUMO braked a follower to 3 mm beyond its minGap
+    after a cut-in, and a learned command could not have stopped it in 3 mm."""
+    _needs_sumo_rl()
+    net = {**srl.resco_network("cologne1"), "num_seconds": 900}
+    env = srl.learned_sumo_rl_env(**net, policy=policy, share=1.0, sumo_seed=9,
+                                  fixed_ts=True, sumo_warnings=False, keep_traces=False)
+    try:
+        env.reset()
+        done = False
+        while not done:
+            *_, terminated, truncated, _ = env.step(0)
+            done = terminated or truncated
+    finally:
+        env.close()
+    summary = env.learned_episodes[-1].summary
+    assert summary["collisions"] == 0 and summary["faults"]["teleports"] == 0
+    assert summary["handovers_to_sumo_vehicle_steps"]["too_close"] >= 1
+
+
+@pytest.mark.sumo
 def test_cologne3_parallel_multi_agent(policy, tmp_path):
     _needs_sumo_rl()
     net = {**srl.resco_network("cologne3"), "num_seconds": 60}

@@ -19,7 +19,7 @@ import pytest
 
 from atd3_sumo.cli import main
 from atd3_sumo.sumo.binaries import sumo_binary
-from atd3_sumo.sumo.control.failsafe import FailSafeConfig, apply_failsafes
+from atd3_sumo.sumo.control.failsafe import FailSafeConfig, apply_failsafes, can_keep_gap
 from atd3_sumo.sumo.control.right_of_way import (
     STOP_LINE_PREFIX,
     SignalEntries,
@@ -197,6 +197,19 @@ def test_vehicle_limits_bound_the_command_by_hand():
     # a truck (accel 1, emergencyDecel 6) cannot do 2 m/s² nor brake at 8
     assert applied.tolist() == [1.0, -6.0, 0.5]
     assert why.tolist() == ["vehicle_limit", "vehicle_limit", ""]
+
+
+def test_no_command_keeps_a_gap_nearer_than_one_ballistic_step_by_hand():
+    # cologne1's case: 3 mm beyond the collision gap (minGap 1.5 m) at 0.16 m/s behind a
+    # standing car; a stop at the step's end still covers 0.16 * 0.1 / 2 = 8 mm
+    gap = np.array([1.503, 1.503, 1.52, 1.503])
+    v = np.array([0.165, 0.165, 0.165, 0.05])
+    keep = can_keep_gap(gap, v, np.zeros(4), 0.1, np.full(4, 4.5), 1.5, ballistic=True)
+    assert keep.tolist() == [False, False, True, True]
+    # a leader still moving leaves its stopping distance, 0.5² / 9 = 28 mm
+    assert can_keep_gap(1.503, 0.165, 0.5, 0.1, 4.5, 1.5, ballistic=True)
+    # under Euler's update a stop at the step's end covers nothing
+    assert can_keep_gap(gap, v, np.zeros(4), 0.1, np.full(4, 4.5), 1.5, ballistic=False).all()
 
 
 # -- real SUMO runs on the networks built here -------------------------------------------

@@ -45,6 +45,10 @@ Life cycle (the reason is written to the trace):
   is ``ControllerConfig.envelope_rule``; SUMO drives for this step (``envelope='allow'``
   keeps learned control and only counts it);
 - ``invalid_action``: the actor returned NaN or inf; SUMO drives for this step;
+- ``too_close``: under the ballistic update, nearer SUMO's collision gap than any commanded
+  speed can keep (:func:`~atd3_sumo.sumo.control.failsafe.can_keep_gap`: a vehicle SUMO
+  braked to just beyond it and would hand back, or one cut in on that near); SUMO, whose
+  models can stop within a step, drives for this step;
 - where the window breaks, it is kept: after a change of leader (a cut-in, a leader that
   changes lane or turns off) or of lane (the driver's own lane change) the driver remembers
   what it saw, and the jump in gap and ΔV is what attention has to deal with, as for a
@@ -85,7 +89,7 @@ from atd3_sumo.observation import N_FEATURES, make_observation
 from atd3_sumo.policy_file import Policy, PolicyOutput
 from atd3_sumo.sumo.control.collision_rule import CollisionRule
 from atd3_sumo.sumo.control.distraction import GlanceProcess
-from atd3_sumo.sumo.control.failsafe import FailSafeConfig, apply_failsafes
+from atd3_sumo.sumo.control.failsafe import FailSafeConfig, apply_failsafes, can_keep_gap
 from atd3_sumo.sumo.control.right_of_way import (
     STOP_LINE_PREFIX,
     SignalEntries,
@@ -666,6 +670,15 @@ class LearnedDriverController:
             # no rule where contact is the rule (the shipped scenarios): nothing to read
             collision = self._collision_rule(obs["leader"][k], slots) \
                 if self.collision_gap_m[slots].any() else None
+            if collision is not None and self.ballistic:
+                rule_gap, _, leader_decel = collision
+                keep = (rule_gap <= 0) | can_keep_gap(
+                    obs["gap_m"][k], obs["speed_mps"][k], obs["leader_speed_mps"][k],
+                    self._interval_s, leader_decel, rule_gap, ballistic=True)
+                reason[k[~keep]] = "too_close"
+                k, accel, slots = k[keep], accel[keep], slots[keep]
+                collision = tuple(x[keep] for x in collision)
+                valid[np.flatnonzero(valid)[~keep]] = False
             a, why = apply_failsafes(accel, obs["speed_mps"][k], obs["gap_m"][k],
                                      obs["leader_speed_mps"][k],
                                      np.minimum(obs["lane_limit_mps"][k],

@@ -83,11 +83,31 @@ def safe_speed_mps(gap_m, speed_mps, leader_speed_mps, dt_s: float, leader_decel
     (ballistic), and D_f = v'²/(2 b_f) - v'·dt/2 + b_f·dt²/8 (Euler: a bound of the exact
     sum from above) or v'²/(2 b_f) (ballistic)."""
     b = np.asarray(follower_decel_mps2, dtype=np.float64)
-    room = np.maximum(np.asarray(gap_m) - stop_gap_m, 0.0) + stopping_distance_m(
-        leader_speed_mps, leader_decel_mps2, dt_s, ballistic)
+    room = _room_m(gap_m, leader_speed_mps, dt_s, leader_decel_mps2, stop_gap_m, ballistic)
     # v'²/(2b) + v'·dt/2 + (own - room) = 0, own: what does not depend on v'
     own = np.asarray(speed_mps) * dt_s / 2 if ballistic else b * dt_s ** 2 / 8
     return -b * dt_s / 2 + np.sqrt(np.maximum((b * dt_s) ** 2 / 4 + 2 * b * (room - own), 0.0))
+
+
+def _room_m(gap_m, leader_speed_mps, dt_s, leader_decel_mps2, stop_gap_m, ballistic):
+    """What the follower may still cover before it is ``stop_gap_m`` behind a leader that
+    brakes at its decel from now on, m."""
+    return np.maximum(np.asarray(gap_m) - stop_gap_m, 0.0) + stopping_distance_m(
+        leader_speed_mps, leader_decel_mps2, dt_s, ballistic)
+
+
+def can_keep_gap(gap_m, speed_mps, leader_speed_mps, dt_s: float, leader_decel_mps2,
+                 stop_gap_m, ballistic: bool) -> np.ndarray:
+    """Whether some commanded speed keeps the follower ``stop_gap_m`` behind its leader
+    this step (all per follower, m, m/s, m/s²). Under Euler's update a stop at the step's
+    end covers nothing, so always; under the ballistic update it still covers v·dt/2, since
+    a commanded speed cannot stop within the step (SUMO's own models can: their speed may
+    be negative to say so). A vehicle SUMO hands back that near its collision gap, or one
+    cut in on that near, cannot be kept from it by any command."""
+    if not ballistic:
+        return np.ones(np.shape(gap_m), bool)
+    room = _room_m(gap_m, leader_speed_mps, dt_s, leader_decel_mps2, stop_gap_m, ballistic)
+    return room >= np.asarray(speed_mps) * dt_s / 2
 
 
 def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_mps,

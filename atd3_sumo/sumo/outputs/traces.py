@@ -34,7 +34,7 @@ TRACE_COLUMNS = ("vehicle", "time_s", "edge", "lane", "position_m", "chainage_m"
                  "gap_m", "dv_mps", "leader", "accel_cmd_mps2", "accel_applied_mps2")
 TRACE_FLAGS = ("attention_entropy", "in_zone", "in_ad", "glancing", "control", "reason")
 HANDOVER_REASONS = ("warmup", "no_leader", "lane_end", "right_of_way", "junction_foe",
-                    "out_of_envelope", "uncertain", "invalid_action")
+                    "out_of_envelope", "uncertain", "invalid_action", "too_close")
 """Reasons for which SUMO drives a learned vehicle for a step."""
 INTERVENTION_REASONS = ("vehicle_limit", "speed_limit", "zone_limit", "safe_speed",
                         "collision_gap")
