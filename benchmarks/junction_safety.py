@@ -36,6 +36,7 @@ from pathlib import Path
 
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.shipped import POLICY_PATH
+from atd3_sumo.sumo.control.controller import ENVELOPE_RULES, ControllerConfig
 from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 from atd3_sumo.sumo.control.right_of_way import SignalEntries, link_states, step_reach_m
 from atd3_sumo.torch_threads import one_torch_thread
@@ -52,8 +53,6 @@ def measure(cfg: Path, share: float, seed: int, duration_s: float | None,
     """One run's counts (see the module docstring) under the collision settings ``rule``
     and the learned drivers' ``envelope_rule``."""
     import libsumo
-
-    from atd3_sumo.sumo.control.controller import ControllerConfig
 
     command = ["sumo", "-c", str(cfg), "--seed", str(seed), "--step-length", "0.1",
                *RULES[rule], "--no-step-log", "true", "--duration-log.disable", "true",
@@ -157,8 +156,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--policy", type=Path, default=POLICY_PATH)
     ap.add_argument("--rules", nargs="+", choices=sorted(RULES), default=list(RULES),
                     help="collision settings to run under (default: both, one run each)")
-    ap.add_argument("--envelope-rule", default="auto",
-                    choices=("auto", "box", "spread", "both"),
+    ap.add_argument("--envelope-rule", default="auto", choices=ENVELOPE_RULES,
                     help="the learned drivers' envelope rule (default auto)")
     ap.add_argument("--json", type=Path, help="also write the result here")
     args = ap.parse_args(argv)
