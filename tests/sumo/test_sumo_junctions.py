@@ -51,6 +51,13 @@ NETWORKS = {
                  <edge id="r_m" from="r" to="m" priority="1" speed="13.9"/>
                  <edge id="m_e" from="m" to="e" priority="2" speed="13.9"/></edges>"""),
 }
+LANE_DROP = ("""<nodes><node id="a" x="0" y="0"/><node id="d" x="600" y="0"/>
+                <node id="e" x="1000" y="0"/></nodes>""",
+             """<edges><edge id="a_d" from="a" to="d" numLanes="2" speed="13.9"/>
+                <edge id="d_e" from="d" to="e" numLanes="1" speed="13.9"/></edges>""",
+             """<connections><connection from="a_d" to="d_e" fromLane="1" toLane="0"/>
+                </connections>""")
+"""Two lanes into one: a_d's lane 0 has no continuation (a lane that drops)."""
 ROUNDABOUT_R_M = 25.0
 TLS = """<additional><tlLogic id="t" type="static" programID="cycle" offset="0">
     <phase duration="25" state="G"/><phase duration="4" state="y"/><phase duration="30" state="r"/>
@@ -76,12 +83,16 @@ def _roundabout() -> tuple[str, str]:
             f'<edges>{edges}<roundabout nodes="k0 k1 k2 k3" edges="r0 r1 r2 r3"/></edges>')
 
 
-def _build(folder: Path, name: str, nodes: str, edges: str) -> Path:
+def _build(folder: Path, name: str, nodes: str, edges: str, connections: str = "") -> Path:
     (folder / f"{name}.nod.xml").write_text(nodes)
     (folder / f"{name}.edg.xml").write_text(edges)
+    given = []
+    if connections:
+        (folder / f"{name}.con.xml").write_text(connections)
+        given = ["-x", f"{name}.con.xml"]
     subprocess.run([sumo_binary("netconvert"), "-n", f"{name}.nod.xml", "-e",
-                    f"{name}.edg.xml", "-o", f"{name}.net.xml", "--no-turnarounds", "true"],
-                   cwd=folder, check=True, capture_output=True)
+                    f"{name}.edg.xml", *given, "-o", f"{name}.net.xml",
+                    "--no-turnarounds", "true"], cwd=folder, check=True, capture_output=True)
     return folder / f"{name}.net.xml"
 
 
@@ -121,6 +132,7 @@ def nets(tmp_path_factory) -> Path:
     for name, (nodes, edges) in NETWORKS.items():
         _build(d, name, nodes, edges)
     _build(d, "roundabout", *_roundabout())
+    _build(d, "lane_drop", *LANE_DROP)
     (d / "signal.add.xml").write_text(TLS)
     return d
 
@@ -337,6 +349,33 @@ def test_merging_lanes_every_driver_learned(nets, tmp_path):
     assert fcd["vehicle_id"].notna().all()
     assert (fcd["vehicle_edge"] == fcd["vehicle_lane"].str.rsplit("_", n=1).str[0]).all()
     assert _control_share(summary) >= 0.5
+
+
+@pytest.mark.sumo
+def test_a_lane_that_drops_is_sumos_only_near_its_end(nets, tmp_path):
+    """On a lane without continuation the learned driver follows its leader as anywhere,
+    and SUMO drives from the reach before the lane's end (its braking distance at the
+    vType's decel, 4.5 m/s², plus 2 s plus 5 m): SUMO changes the lane whoever drives, and
+    every vehicle reaches the road's end."""
+    import sumolib
+
+    routes = _learned_routes("".join(
+        _flow(f"f{lane}", "learned", "a_d d_e", vph, 200, extra=f' departLane="{lane}"')
+        for lane, vph in ((0, 600), (1, 1000))))
+    summary, trace = _run(_config(nets, "lane_drop", routes, end_s=300), tmp_path / "d")
+    assert summary["collisions"] == 0 and summary["faults"]["teleports"] == 0
+    length_m = sumolib.net.readNet(str(nets / "lane_drop.net.xml")).getLane(
+        "a_d_0").getLength()
+    dropping = trace[(trace["lane"] == "a_d_0") & (trace["leader"] != "")]
+    to_end_m = length_m - dropping["position_m"].to_numpy()
+    within = to_end_m <= yield_reach_m(dropping["speed_mps"].to_numpy(), 4.5, 2.0, 5.0)
+    np.testing.assert_array_equal(dropping["reason"] == "lane_end", within)
+    assert within.sum() > 50 and (dropping.loc[within, "control"] == "sumo").all()
+    # farther back, learned: also in the queue SUMO holds at the end, at walking pace
+    learned = dropping["control"] == "learned"
+    assert learned.sum() > 1000 and (learned & (to_end_m < 30)).sum() > 100
+    fcd = pd.read_parquet(tmp_path / "d" / "fcd.parquet")
+    assert set(trace["vehicle"]) <= set(fcd.loc[fcd["vehicle_edge"] == "d_e", "vehicle_id"])
 
 
 @pytest.mark.sumo

@@ -34,8 +34,11 @@ Life cycle (the reason is written to the trace):
   while the window fills with real observations (the actor never sees invented history);
 - ``no_leader``: no leader within ``lookahead_m`` (the model never saw free flow: NGSIM
   pairs have gaps under 120 m); the window is cleared, and a new leader starts a new warm-up;
-- ``lane_end``: on a lane without continuation (an acceleration lane) SUMO drives, so that
-  its lane-change model merges the vehicle; the window keeps filling meanwhile;
+- ``lane_end``: nearing the end of a lane without continuation (an acceleration lane, a
+  lane that drops) SUMO drives, so that its lane-change model merges the vehicle or stops
+  it at the end: from the same reach as before a link without priority (braking distance
+  plus ``yield_lead_s`` plus ``yield_margin_m``); farther back the driver follows its
+  leader as anywhere (SUMO changes its lane whoever drives); the window keeps filling;
 - ``right_of_way``: approaching a link without priority, and through its junction, SUMO
   drives and decides the gap acceptance; ``junction_foe``: a foe inside the junction, or a
   merging foe as the leader (its distance is no bumper gap, and is not observed);
@@ -153,7 +156,8 @@ class ControllerConfig:
     the ensemble's spread, or both; 'auto' takes the spread where the policy has one."""
     yield_lead_s: float = 2.0
     """SUMO takes a driver over this long (at its speed) before its braking distance to a
-    link without priority, s (:mod:`atd3_sumo.sumo.control.right_of_way`)."""
+    link without priority or to the end of a lane without continuation, s
+    (:mod:`atd3_sumo.sumo.control.right_of_way`)."""
     yield_margin_m: float = 5.0
     """... plus this distance, m."""
 
@@ -452,7 +456,10 @@ class LearnedDriverController:
         if self._has_signals:
             self._stop_lines(ids, slots, speed, leader, gap, leader_speed, link_leader)
         has_leader = np.isfinite(gap)
-        junction = self._right_of_way(ids, slots, speed, lane_info["lane"], to_lane_end,
+        cfg = self.config
+        reach = yield_reach_m(speed, self.decel_mps2[slots], cfg.yield_lead_s,
+                              cfg.yield_margin_m)
+        junction = self._right_of_way(ids, slots, lane_info["lane"], to_lane_end <= reach,
                                       lane_info["internal"], link_leader)
         self._count_breaks(slots, code, leader)
         self.last_lane[slots] = code
@@ -472,7 +479,8 @@ class LearnedDriverController:
                 "leader": leader, "has_leader": has_leader, "chainage_m": chainage,
                 "glancing": glancing, "edge": lane_info["edge"], "lane": lane_info["lane"],
                 "lane_index": lane_info["index"],
-                "lane_limit_mps": allowed, "dead_end": lane_info["dead_end"],
+                "lane_limit_mps": allowed,
+                "lane_end": lane_info["dead_end"] & (to_lane_end <= reach),
                 "junction": junction,
                 "zone_limit_mps": zone_speed_limit_mps(self.scenario.zones, chainage)}
 
@@ -572,16 +580,16 @@ class LearnedDriverController:
         leader_speed[stop] = 0.0
         link_leader[stop] = False
 
-    def _right_of_way(self, ids, slots, speed, lane, to_lane_end_m, internal,
+    def _right_of_way(self, ids, slots, lane, within_reach, internal,
                       link_leader) -> np.ndarray:
         """Each driver's junction hand-over reason: 'right_of_way' from the approach to a
-        link without priority until the junction is crossed, 'junction_foe' while a foe is
-        inside the junction it enters or is in, or its leader is a link leader; ''."""
-        cfg, v = self.config, self.sumo.vehicle
+        link without priority (the lane's end ``within_reach``,
+        :func:`~atd3_sumo.sumo.control.right_of_way.yield_reach_m`) until the junction is
+        crossed, 'junction_foe' while a foe is inside the junction it enters or is in, or its
+        leader is a link leader; ''."""
+        v = self.sumo.vehicle
         reason = np.full(len(ids), "", dtype=object)
-        reach = yield_reach_m(speed, self.decel_mps2[slots], cfg.yield_lead_s,
-                              cfg.yield_margin_m)
-        near = ~internal & (to_lane_end_m <= reach)
+        near = ~internal & within_reach
         self.yielding[slots[~internal & ~near]] = False
         for i in np.flatnonzero(near | internal):
             s = slots[i]
@@ -632,7 +640,7 @@ class LearnedDriverController:
         """Which drivers the actor may decide, and the hand-over reason of the others."""
         warm = self.filled[obs["slots"]] >= self.T
         junction = obs["junction"]
-        reason = np.select([~obs["has_leader"], obs["dead_end"], junction != "", ~warm],
+        reason = np.select([~obs["has_leader"], obs["lane_end"], junction != "", ~warm],
                            ["no_leader", "lane_end", junction, "warmup"], "").astype(object)
         return reason == "", reason
 

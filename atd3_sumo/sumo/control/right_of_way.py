@@ -92,8 +92,9 @@ def link_states(trafficlight):
 
 
 def yield_reach_m(speed_mps, decel_mps2, lead_s: float, margin_m: float):
-    """How far before a link without priority SUMO takes the driver over: its braking
-    distance at ``decel_mps2`` plus ``lead_s`` of driving plus ``margin_m``, m."""
+    """How far before a link without priority (or the end of a lane without continuation)
+    SUMO takes the driver over: its braking distance at ``decel_mps2`` plus ``lead_s`` of
+    driving plus ``margin_m``, m."""
     v = np.asarray(speed_mps, dtype=np.float64)
     return brake_gap_m(v, decel_mps2) + v * lead_s + margin_m
 
