@@ -28,9 +28,12 @@ _PUBLIC = {
     "load_policy": "atd3_sumo.policy_file",
     "ensemble_policy": "atd3_sumo.policy_file",
     "SHIPPED_POLICY": "atd3_sumo.shipped",
-    # the default's recipe: K members cross-validated over drivers, in one file
+    # the default's recipe: K members cross-validated over drivers, in one file, then
+    # distilled into smaller students that decide as they do
     "EnsembleConfig": "atd3_sumo.training.ensemble",
     "train_ensemble": "atd3_sumo.training.ensemble",
+    "DistillConfig": "atd3_sumo.training.distillation",
+    "distil_ensemble": "atd3_sumo.training.distillation",
     # learned drivers in a simulation the caller steps (libsumo, traci, a Connection)
     "LearnedDrivers": "atd3_sumo.sumo.control.learned_drivers",
     "ControllerConfig": "atd3_sumo.sumo.control.controller",

@@ -23,7 +23,7 @@ PUBLIC = [
     "load_split", "placement_study", "policy_from_sb3", "prepare", "run_scenario",
     "run_sumocfg", "draw_time_space", "learned_sumo_rl_env", "learned_sumo_rl_parallel_env",
     "learned_sumo_rl_aec_env", "resco_network", "ensemble_policy", "EnsembleConfig",
-    "train_ensemble",
+    "train_ensemble", "DistillConfig", "distil_ensemble",
 ]
 
 

@@ -12,24 +12,30 @@ from atd3_sumo.cli import options
 from atd3_sumo.driver_population import PROTOCOLS
 from atd3_sumo.training.overrides import merged
 
-TRAINERS = ("closed-loop", "population", "ensemble", "closed-loop+td3", "td3")
+TRAINERS = ("closed-loop", "population", "ensemble", "distil", "closed-loop+td3", "td3")
 """closed-loop: the ATD3 actor trained on full-horizon closed-loop rollouts; population: the
 same recipe with the driver-conditioned actor (a learned vector per training driver);
-ensemble: the shipped default's recipe, K population members cross-validated over drivers in
-one file; closed-loop+td3: then TD3 from that actor (critics warmed up, actor anchored);
-td3: the paper's ATD3, TD3 from a random actor."""
+ensemble: K population members cross-validated over drivers in one file; distil: smaller
+students of an ensemble's members (``--teacher``), cross-validated as it is;
+closed-loop+td3: then TD3 from that actor (critics warmed up, actor anchored); td3: the
+paper's ATD3, TD3 from a random actor."""
 
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a car-following driver on the training split")
     p.add_argument("--trainer", choices=TRAINERS, default="closed-loop",
                    help="closed-loop (default), population (the same with a driver vector "
-                        "per training driver), ensemble (the shipped default's recipe: K "
-                        "population members cross-validated over drivers), closed-loop+td3, "
-                        "or td3 (the paper's ATD3 from scratch)")
+                        "per training driver), ensemble (K population members "
+                        "cross-validated over drivers: the default's teacher), distil "
+                        "(smaller students of --teacher's members: the default), "
+                        "closed-loop+td3, or td3 (the paper's ATD3 from scratch)")
+    p.add_argument("--teacher", type=Path,
+                   help="distil: the ensemble policy file to distil, trained on the same "
+                        "prepared cache (train --trainer ensemble)")
     p.add_argument("--config", type=Path,
                    help="JSON file of config fields to override (ClosedLoopConfig for "
-                        "closed-loop and population, EnsembleConfig for ensemble, TD3Config "
+                        "closed-loop and population, EnsembleConfig for ensemble, "
+                        "DistillConfig for distil, TD3Config "
                         'for td3; for closed-loop+td3 {"closed_loop": {...}, "td3": {...}})')
     p.add_argument("--seed", type=options.seed, help="random seed (overrides the config)")
     p.add_argument("--epochs", type=options.positive_int,
@@ -113,16 +119,25 @@ def _train(args) -> int:
             raise TypeError("the file holds no JSON object")
     except (TypeError, ValueError) as exc:  # not JSON, not an object
         raise ValueError(f"--config {args.config}: not a configuration ({exc})") from exc
+    if (args.trainer == "distil") != (args.teacher is not None):
+        raise ValueError("--teacher names the ensemble to distil, and only --trainer distil "
+                         "takes one")
     try:
-        configs = None if args.trainer == "ensemble" else _stage_configs(args, overrides)
-        ensemble = _ensemble_config(args, overrides) if configs is None else None
+        configs = None if args.trainer in ("ensemble", "distil") else _stage_configs(
+            args, overrides)
+        ensemble = _ensemble_config(args, overrides) if args.trainer == "ensemble" else None
+        distil = _distil_config(args, overrides) if args.trainer == "distil" else None
     except ValueError as exc:
         raise ValueError(f"--config {args.config}: {exc}") from exc
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
+    if distil is not None:
+        _check_teacher(args.teacher, train)
     args.out.mkdir(parents=True, exist_ok=True)
     if ensemble is not None:
         policy, stages = _train_ensemble(args, ensemble, train, validation)
+    elif distil is not None:
+        policy, stages = _train_distilled(args, distil, validation)
     else:
         with StopRequest("training stops at its next checkpoint, keeping it") as stop:
             try:
@@ -142,17 +157,20 @@ def _train(args) -> int:
     if "best_update" in md:
         kept = f"update {md['best_update']}"
     elif "members" in md:
-        kept = "members' updates " + ", ".join(str(m["best_update"]) for m in md["members"])
+        who = "students'" if "distillation" in md else "members'"
+        kept = f"{who} updates " + ", ".join(str(m["best_update"]) for m in md["members"])
     else:
         kept = f"epoch {md.get('best_epoch')}" + (
             " (the starting actor: TD3 did not improve on it)" if md.get("best_epoch") == -1
             else "")
+    them = "students" if "distillation" in md else "members"
     took = (f"trained in {wall_s:.0f} s" if "members" not in md else
-            f"members trained in {wall_s:.0f} s of compute in all ({md['ensemble_wall_s']:.0f}"
-            " s wall in this run, finished members kept)")
+            f"{them} trained in {wall_s:.0f} s of compute in all ({md['ensemble_wall_s']:.0f}"
+            f" s wall in this run, finished {them} kept)")
+    member_dir = "student_k" if "distillation" in md else "member_k"
     print(f"{took}; best validation RMSPE {100 * md['val_rmspe']:.2f} % ({kept})")
     print(format_metrics(metrics, "test split"))
-    history = "member_k/history.jsonl" if "members" in md else "history.jsonl"
+    history = f"{member_dir}/history.jsonl" if "members" in md else "history.jsonl"
     print(f"wrote {args.out / 'policy.pt'}, {history}, metrics.json, model_card.md")
     return 0
 
@@ -198,6 +216,14 @@ def _train_ensemble(args, config, train, validation):
           f"combination and spread threshold are chosen on the {len(validation)} validation "
           "episodes", flush=True)
     policy = train_ensemble(config, train, validation, args.out, args.cache)
+    _print_calibration(policy)
+    # a member's time is its own (members run side by side): their sum is the compute
+    return policy, [(f"{config.members} closed-loop members, summed",
+                     policy.metadata["train_time_s"])]
+
+
+def _print_calibration(policy) -> None:
+    """What the validation split chose for an ensemble."""
     c = policy.metadata["calibration"]
     print(f"combination: {c['combine']} (validation driver-mean RMSPE "
           + ", ".join(f"{k} {100 * v['rmspe_driver_mean']:.2f} %"
@@ -205,9 +231,42 @@ def _train_ensemble(args, config, train, validation):
           + f"); spread threshold {c['spread_threshold']['threshold_mps2']:.3f} m/s² "
           f"(p{c['spread_threshold']['percentile']:g} of "
           f"{c['spread_threshold']['rows']} closed-loop validation decisions)", flush=True)
-    # a member's time is its own (members run side by side): their sum is the compute
-    return policy, [(f"{config.members} closed-loop members, summed",
-                     policy.metadata["train_time_s"])]
+
+
+def _distil_config(args, overrides: dict):
+    """The distillation of ``--config`` and ``--seed``, checked before any data is read."""
+    from atd3_sumo.training.distillation import DistillConfig
+
+    config = DistillConfig.from_dict(overrides)
+    return replace(config, seed=args.seed) if args.seed is not None else config
+
+
+def _check_teacher(path: Path, train) -> None:
+    """The teacher is an ensemble trained with its folds on this cache's training split."""
+    from atd3_sumo.policy_file import load_policy
+
+    teacher = load_policy(path)
+    if teacher.members < 2 or "members" not in teacher.metadata:
+        raise ValueError(f"--teacher {path}: not an ensemble trained with its folds "
+                         "(train --trainer ensemble)")
+    if teacher.metadata.get("train_digest") != train.digest():
+        raise ValueError(f"--teacher {path} was trained on another training split than "
+                         "--cache's: distil it on the cache it was trained on")
+
+
+def _train_distilled(args, config, validation):
+    """Distil (keeping finished students in OUT/student_k), join and calibrate."""
+    from atd3_sumo.training.distillation import distil_ensemble
+
+    print(f"distilling each member of {args.teacher} into a student of hidden "
+          f"{config.hidden_size} ({config.updates} updates each, {config.workers} at a time, "
+          "on its member's training drivers, kept by the member's held-out fold); then the "
+          "combination "
+          f"and spread threshold are chosen on the {len(validation)} validation episodes",
+          flush=True)
+    policy = distil_ensemble(args.teacher, config, validation, args.out, args.cache)
+    _print_calibration(policy)
+    return policy, [(f"{policy.members} students, summed", policy.metadata["train_time_s"])]
 
 
 def _train_stages(args, cl_config, td3_fields, train, validation, stop):

@@ -64,7 +64,11 @@ def model_card(policy: Policy, metrics: dict) -> str:
     """A Markdown model card from a trained policy's metadata and its test metrics."""
     md = policy.metadata
     ensemble = md.get("members")  # a cross-validated ensemble: one recipe, K members
-    cfg = md.get("config", {}).get("member", {}) if ensemble else md.get("config", {})
+    distilled = md.get("distillation") if ensemble else None  # students of an ensemble's
+    if distilled:                                               # members: the teacher's recipe
+        cfg = md["teacher"]["config"]["member"]
+    else:
+        cfg = md.get("config", {}).get("member", {}) if ensemble else md.get("config", {})
     spec = policy.spec
     trainer = md.get("trainer", "policy")
     name = TRAINER_NAMES.get(trainer, trainer)
@@ -74,9 +78,10 @@ def model_card(policy: Policy, metrics: dict) -> str:
         name += ", driver-conditioned (a population of drivers)"
     stages = md.get("stages") or [{"trainer": trainer, "wall_s": md.get("train_wall_s")}]
     if "best_update" in md or ensemble:
+        of = distilled["updates"] if distilled else sum(u for _, u in cfg.get("phases", []))
         kept = (f"update {md['best_update']} of {md.get('updates_done', '?')}" if not ensemble
                 else "updates " + ", ".join(str(m["best_update"]) for m in ensemble)
-                + f" of {sum(u for _, u in cfg.get('phases', []))}, each by its held-out fold")
+                + f" of {of}, each by its held-out fold")
         rows = ("every recorded row of the training drivers" if cfg.get("all_rows")
                 else "the training episodes")
         recipe = (f"phases (rollout steps, updates) {cfg.get('phases')}, batch "
@@ -85,6 +90,12 @@ def model_card(policy: Policy, metrics: dict) -> str:
                   f"{rows}, weighting '{cfg.get('weighting', 'rows')}'"
                   + (" (the normaliser's rows weighed the same way)"
                      if cfg.get("weighted_normalizer") else ""))
+        if distilled:
+            recipe = (f"distilled from {md['teacher']['file']}: {distilled['updates']} updates "
+                      f"of {distilled['batch_size']} rollouts of {distilled['rollout_steps']} "
+                      f"steps, half driven by the member and half by the student, lr "
+                      f"{distilled['learning_rate']}, attention weight "
+                      f"{distilled['attention_weight']}; the members' recipe: {recipe}")
     else:
         kept = (f"epoch {md.get('best_epoch')}" if md.get("best_epoch", -1) >= 0
                 else "the starting actor (no TD3 epoch beat it on validation)")
@@ -110,7 +121,9 @@ def model_card(policy: Policy, metrics: dict) -> str:
         f"- kept: {kept} (validation RMSPE {100 * md.get('val_rmspe', float('nan')):.2f} %, "
         f"{md.get('val_collisions', 'n/a')} validation collisions)",
         "- training wall time: " + "; ".join(f"{s['trainer']} {s['wall_s']:.0f} s"
-                                            for s in stages if s.get("wall_s") is not None),
+                                            for s in stages if s.get("wall_s") is not None)
+        + (f"; the teacher's members, summed {md['teacher']['train_time_s']:.0f} s"
+           if distilled and md["teacher"].get("train_time_s") is not None else ""),
         f"- code version: {md.get('code_version', 'n/a')}",
     ]
     if ensemble:
@@ -118,11 +131,23 @@ def model_card(policy: Policy, metrics: dict) -> str:
         scores = "; ".join(f"{k}: {100 * v['rmspe_driver_mean']:.2f} % (collisions "
                            f"{v['collisions']})" for k, v in c["validation"].items())
         t = c["spread_threshold"]
-        lines += ["", "## Ensemble", "",
-                  f"{len(ensemble)} members, each trained without one of {len(ensemble)} folds "
-                  "of the training drivers (stratified by site) and kept at the update that "
-                  "drove its fold best (the mean of the fold drivers' RMSPEs): every choice "
-                  "a member made was made on drivers it never trained on.", "",
+        made = (f"{len(ensemble)} members, each trained without one of {len(ensemble)} folds "
+                "of the training drivers (stratified by site) and kept at the update that "
+                "drove its fold best (the mean of the fold drivers' RMSPEs): every choice "
+                "a member made was made on drivers it never trained on.")
+        if distilled:
+            made = (f"{len(ensemble)} students of hidden {spec.hidden_size}: student k learnt "
+                    f"to decide and attend as member k of {md['teacher']['file']} does, on "
+                    "the states of closed-loop rollouts over member k's training drivers "
+                    "(half driven by the member, half by the student), and was kept at the "
+                    "update that drove member k's held-out fold (as the unknown driver and as "
+                    "drawn drivers) with the fewest collisions nearest its member's decisions "
+                    "(RMS difference on the fold: "
+                    + ", ".join(f"{m['fold_imitation_mse'] ** 0.5:.3f}" for m in ensemble)
+                    + " m/s²; collisions as drawn drivers: "
+                    + ", ".join(str(m["fold_drawn_collisions"]) for m in ensemble)
+                    + "): a driver held out of a member is unseen by its student too. " + made)
+        lines += ["", "## Ensemble", "", made, "",
                   "| member | seed | held-out drivers | kept update | fold RMSPE (driver "
                   "mean) | fold collisions | training s |", "|---|---|---|---|---|---|---|"]
         lines += [f"| {k} | {m['seed']} | {len(m['held_out_drivers'])} | {m['best_update']} | "

@@ -173,19 +173,28 @@ def train_members(config: EnsembleConfig, train: EpisodeSet, out_dir: str | Path
                 continue
             raise ValueError(f"{paths[-1]} was trained by another recipe or fold: remove it "
                              "or choose another output directory")
-        todo.append((config.member_config(k), held_out, member_dir))
+        todo.append(((config.member_config(k), held_out, cache_dir, member_dir),
+                     config.member_config(k).updates))
+    run_member_jobs(_train_member, todo, config.workers, "train", progress)
+    return paths
+
+
+def run_member_jobs(job, todo: list[tuple[tuple, int]], workers: int, verb: str,
+                    progress: bool = True) -> None:
+    """Run ``job(*args, queue)`` for every ``(args, updates)`` of ``todo`` in ``workers``
+    processes at once, one progress bar over all their updates: a job puts ``(its output
+    directory, updates done)`` on ``queue`` as it goes. A job's failure ends the run, with
+    its error."""
     if not todo:
-        return paths
-    total = sum(c.updates for c, _, _ in todo)
-    bar = tqdm(total=total, desc=f"train {len(todo)} member(s)", unit="update",
-               disable=not progress)
+        return
+    bar = tqdm(total=sum(u for _, u in todo), desc=f"{verb} {len(todo)} member(s)",
+               unit="update", disable=not progress)
     context = get_context("spawn")  # libsumo and torch hold state a fork would copy
     with context.Manager() as manager, ProcessPoolExecutor(
-            max_workers=min(config.workers, len(todo)), mp_context=context) as pool:
+            max_workers=min(workers, len(todo)), mp_context=context) as pool:
         queue = manager.Queue()
-        futures = [pool.submit(_train_member, c, h, cache_dir, d, queue) for c, h, d in todo]
+        pending = {pool.submit(job, *args, queue) for args, _ in todo}
         last: dict[str, int] = {}
-        pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
             while not queue.empty():
@@ -193,9 +202,8 @@ def train_members(config: EnsembleConfig, train: EpisodeSet, out_dir: str | Path
                 bar.update(update - last.get(member, 0))
                 last[member] = update
             for f in finished:
-                f.result()  # a member's failure ends the ensemble, with its error
+                f.result()
     bar.close()
-    return paths
 
 
 def calibrate(policy: Policy, validation: EpisodeSet, spread_percentile: float) -> dict:
@@ -233,17 +241,31 @@ def train_ensemble(config: EnsembleConfig, train: EpisodeSet, validation: Episod
         "config": config.to_dict(),
         "train_digest": train.digest(),
         "validation_digest": validation.digest(),
-        "members": [{"seed": m.metadata["config"]["seed"],
-                     "held_out_drivers": m.metadata["held_out_drivers"],
+        **joined_record(members, [m.metadata["config"]["seed"] for m in members], measured,
+                        policy.combine, start),
+    }
+    return policy
+
+
+def joined_record(members: list[Policy], seeds: list[int], measured: dict, combine: str,
+                  start_s: float, extra: dict[str, str] | None = None) -> dict:
+    """What a cross-validated ensemble's file records of its members (their seeds, held-out
+    folds, kept updates and fold scores, plus ``extra``: record key -> member metadata key)
+    and of its calibration ``measured`` (:func:`calibrate`); ``start_s``: when the run began
+    (``time.perf_counter``)."""
+    extra = extra or {}
+    return {
+        "members": [{"seed": seed, "held_out_drivers": m.metadata["held_out_drivers"],
                      "best_update": m.metadata["best_update"],
                      "fold_rmspe_driver_mean": m.metadata.get("val_rmspe_driver_mean"),
                      "fold_collisions": m.metadata["val_collisions"],
-                     "train_time_s": m.metadata["train_time_s"]} for m in members],
+                     **{k: m.metadata[v] for k, v in extra.items()},
+                     "train_time_s": m.metadata["train_time_s"]}
+                    for seed, m in zip(seeds, members, strict=True)],
         "calibration": measured,
-        "val_rmspe": measured["validation"][policy.combine]["rmspe"],
-        "val_collisions": measured["validation"][policy.combine]["collisions"],
+        "val_rmspe": measured["validation"][combine]["rmspe"],
+        "val_collisions": measured["validation"][combine]["collisions"],
         "train_time_s": sum(m.metadata["train_time_s"] for m in members),
-        "ensemble_wall_s": time.perf_counter() - start,
+        "ensemble_wall_s": time.perf_counter() - start_s,
         "code_version": __version__,
     }
-    return policy
