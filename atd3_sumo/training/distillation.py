@@ -18,9 +18,16 @@ unknown driver and as drawn drivers, :func:`fold_check`) with the fewest collisi
 among those, nearest its member's decisions: the teacher's members already made their
 choice on those drivers, and a student is to repeat it.
 
-Loss of a batch's states (member a°, β°; student a, β):
+A rollout is driven as the unknown driver (z = 0), as the window's own driver, or as a
+training driver drawn at random: SUMO draws one for every learned vehicle on whatever road,
+so the students learn their members on such pairs too. The student's own rollouts also
+carry the barrier of the members' recipe, so that where its member comes within
+millimetres of its leader the student keeps the margin the members were trained to keep.
+
+Loss of a batch's states (member a°, β°; student a, β) and of the student's simulated gaps g:
 
     mean (a - a°)² + attention_weight · mean KL(β° || β)
+        + barrier_weight · mean relu(barrier_gap_m - g)²
 """
 
 from __future__ import annotations
@@ -72,6 +79,16 @@ class DistillConfig:
     member's, nats."""
     unknown_driver_share: float = 0.5
     """Share of the rollouts driven as the unknown driver (z = 0), as the members were."""
+    drawn_driver_share: float = 0.25
+    """Share of the rollouts driven by a training driver drawn at random instead of the
+    window's own, as SUMO draws one for every learned vehicle whatever the road: the rest
+    are driven by their own driver."""
+    barrier_gap_m: float = 0.5
+    """Gaps of the student's own rollouts below this are penalised, m (the members'
+    recipe's barrier)."""
+    barrier_weight: float = 100.0
+    """Weight of the mean squared gap shortfall below ``barrier_gap_m`` in the student's
+    rollouts, 1/m² (0: imitation alone)."""
     eval_every_updates: int = 100
     """The student drives its member's held-out fold after every this many updates."""
     seed: int = 0
@@ -90,9 +107,14 @@ class DistillConfig:
         if self.batch_size < 2:
             raise ValueError(f"batch_size must be at least 2, got {self.batch_size}")
         if not (self.learning_rate > 0 and 0 < self.final_lr_fraction <= 1
-                and self.attention_weight >= 0 and 0 <= self.unknown_driver_share < 1):
+                and self.attention_weight >= 0 and self.barrier_weight >= 0
+                and self.barrier_gap_m >= 0):
             raise ValueError("learning_rate must be > 0, final_lr_fraction in (0, 1], "
-                             "attention_weight >= 0 and unknown_driver_share in [0, 1)")
+                             "attention_weight, barrier_weight and barrier_gap_m >= 0")
+        if not (self.unknown_driver_share >= 0 and self.drawn_driver_share >= 0
+                and self.unknown_driver_share + self.drawn_driver_share < 1):
+            raise ValueError("unknown_driver_share and drawn_driver_share must be >= 0 and "
+                             "leave a share of rollouts to their own drivers (sum below 1)")
         if not 50.0 <= self.spread_percentile < 100.0:
             raise ValueError(f"spread_percentile must be in [50, 100), got "
                              f"{self.spread_percentile}")
@@ -146,12 +168,10 @@ def distil_member(member: Policy, windows: Windows, fold: EpisodeSet, config: Di
     for update in range(1, config.updates + 1):
         pick = torch.randint(len(data[0]), (config.batch_size,), generator=generator)
         speed, leader, gap = (d[pick] for d in data)
-        z = None
-        if z_of is not None:
-            known = torch.rand(len(pick), generator=generator) >= config.unknown_driver_share
-            z = z_of[pick] * known[:, None].to(z_of.dtype)
-        states, z_rows = _rollout_states(teacher, student, norm, speed, leader, gap, T, half,
-                                         member.dt_s, z)
+        z = None if z_of is None else _rollout_drivers(z_of, pick, config, generator)
+        states, z_rows, g_student = _rollout_states(
+            teacher, student, norm, speed, leader, gap, T, half, member.dt_s, z,
+            with_grad=config.barrier_weight > 0)
         x = norm(states)
         with torch.no_grad():
             a_t, beta_t = teacher(x) if z is None else teacher(x, z_rows)
@@ -165,6 +185,10 @@ def distil_member(member: Policy, windows: Windows, fold: EpisodeSet, config: Di
                             - beta_s.clamp_min(1e-12).log())).sum(-1).mean()
             loss = loss + config.attention_weight * kl
             parts["attention_kl"] = kl.item()
+        if config.barrier_weight > 0:
+            barrier = (torch.relu(config.barrier_gap_m - g_student) ** 2).mean()
+            loss = loss + config.barrier_weight * barrier
+            parts["barrier"] = barrier.item()
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(student.parameters(), 1.0)
@@ -239,25 +263,41 @@ def _driver_vectors(member: Policy, driver_ids: np.ndarray) -> torch.Tensor | No
     return z[torch.tensor([row[d] for d in driver_ids.astype(str).tolist()])]
 
 
-@torch.no_grad()
+def _rollout_drivers(z_of: torch.Tensor, pick: torch.Tensor, config: DistillConfig,
+                     generator: torch.Generator) -> torch.Tensor:
+    """The z of each picked window's rollout: 0 (the unknown driver), a training driver
+    drawn at random, or the window's own driver, in ``config``'s shares."""
+    drivers = torch.unique(z_of, dim=0)
+    u = torch.rand(len(pick), generator=generator)
+    unknown = u < config.unknown_driver_share
+    drawn = ~unknown & (u < config.unknown_driver_share + config.drawn_driver_share)
+    z = z_of[pick] * (~unknown)[:, None].to(z_of.dtype)
+    z[drawn] = drivers[torch.randint(len(drivers), (int(drawn.sum()),), generator=generator)]
+    return z
+
+
 def _rollout_states(teacher, student, norm, speed, leader, gap, history: int, half: int,
-                    dt_s: float, z) -> tuple[torch.Tensor, torch.Tensor | None]:
+                    dt_s: float, z, with_grad: bool):
     """The states (B·S, T, 3), SI, of the rollouts of windows (B, T + S): the first
-    ``half`` driven by the teacher, the rest by the student; and each state's z."""
+    ``half`` driven by the teacher, the rest by the student; each state's z; and the
+    student's simulated gaps (B - half, S), differentiable ``with_grad``."""
     parts = []
     for actor, rows in ((teacher, slice(0, half)), (student, slice(half, None))):
         actor.eval()
         zr = None if z is None else z[rows]
-        v, g = simulate(actor, norm, speed[rows], leader[rows], gap[rows], history, dt_s, zr)
+        with torch.set_grad_enabled(with_grad and actor is student):
+            v, g = simulate(actor, norm, speed[rows], leader[rows], gap[rows], history, dt_s,
+                            zr)
         obs = torch.cat([make_observation(speed[rows, :history], leader[rows, :history],
                                           gap[rows, :history]),
-                         make_observation(v, leader[rows, history:], g)], dim=1)
+                         make_observation(v.detach(), leader[rows, history:], g.detach())],
+                        dim=1)
         parts.append(obs)
     obs = torch.cat(parts)  # (B, T + S, 3)
     steps = obs.shape[1] - history
     states = obs.unfold(1, history, 1)[:, :steps].permute(0, 1, 3, 2)  # (B, S, T, 3)
     z_rows = None if z is None else z.repeat_interleave(steps, dim=0)
-    return states.reshape(-1, history, obs.shape[-1]), z_rows
+    return states.reshape(-1, history, obs.shape[-1]), z_rows, g
 
 
 def _distil_job(teacher_path: str, k: int, config: DistillConfig, cache_dir, out_dir: Path,

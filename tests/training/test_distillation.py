@@ -27,8 +27,10 @@ def test_bad_distillation_configs_are_refused():
         DistillConfig.from_dict({"hidden_size": 0})
     with pytest.raises(ValueError, match="batch_size must be at least 2"):
         DistillConfig(batch_size=1)
-    with pytest.raises(ValueError, match="unknown_driver_share"):
-        DistillConfig(unknown_driver_share=1.0)
+    with pytest.raises(ValueError, match="unknown_driver_share and drawn_driver_share"):
+        DistillConfig(unknown_driver_share=0.5, drawn_driver_share=0.5)
+    with pytest.raises(ValueError, match="barrier_weight"):
+        DistillConfig(barrier_weight=-1.0)
     with pytest.raises(ValueError, match="spread_percentile"):
         DistillConfig(spread_percentile=100.0)
 
@@ -93,3 +95,20 @@ def test_students_keep_their_members_folds_and_learn_to_decide_as_they_do(tmp_pa
                  str(tmp_path / "other_cache"), "--out", str(tmp_path / "d")]) == 2
     assert "trained on another training split" in capsys.readouterr().err
     assert not (tmp_path / "c").exists() and not (tmp_path / "d").exists()
+
+
+def test_rollouts_are_driven_by_unknown_own_and_drawn_drivers_in_their_shares():
+    import torch
+
+    from atd3_sumo.training.distillation import _rollout_drivers
+
+    z_of = torch.tensor([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]]).repeat(400, 1)  # 3 drivers
+    pick = torch.arange(len(z_of))
+    z = _rollout_drivers(z_of, pick, DistillConfig(), torch.Generator().manual_seed(0))
+    unknown = (z == 0).all(1)
+    own = (z == z_of).all(1) & ~unknown
+    drawn = ~unknown & ~own
+    assert (z[drawn][:, None] == torch.unique(z_of, dim=0)[None]).all(-1).any(-1).all()
+    # a draw of the window's own driver counts as own: a third of the drawn share
+    assert unknown.float().mean() == pytest.approx(0.5, abs=0.04)
+    assert drawn.float().mean() == pytest.approx(0.25 * 2 / 3, abs=0.04)
