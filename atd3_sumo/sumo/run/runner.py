@@ -496,7 +496,8 @@ def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
         # what tells two policy files apart: their training data and run
         "policy": {k: policy.metadata[k] for k in ("trainer", "train_digest", "best_update")
                    if k in policy.metadata}
-                  | {"seed": policy.metadata.get("config", {}).get("seed"),
+                  | {"seed": (policy.metadata.get("config") or policy.metadata.get(
+                      "distillation") or {}).get("seed"),
                      "architecture": policy.spec.architecture,
                      "history_steps": policy.history_steps},
         "seed": seed,
