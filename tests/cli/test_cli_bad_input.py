@@ -31,10 +31,10 @@ CASES = [
     ("policy_driver_vectors_of_another_length", "evaluate {tmp}/drivers_short.pt",
      "driver vectors of length 3 do not fit an actor that reads 32"),
     ("policy_weights_of_another_architecture", "run ring --policy {tmp}/arch_mlp.pt --out {tmp}/o",
-     "the weights do not fit a 'mlp' actor of hidden size 64 (the file's architecture and "
+     "the weights do not fit a 'mlp' actor of hidden size 32 (the file's architecture and "
      "weights disagree)"),
-    ("policy_weights_of_another_size", "attention {tmp}/hidden32.pt --out {tmp}/o",
-     "the weights do not fit a 'attention-driver' actor of hidden size 32: size mismatch "
+    ("policy_weights_of_another_size", "attention {tmp}/hidden48.pt --out {tmp}/o",
+     "the weights do not fit a 'attention-driver' actor of hidden size 48: size mismatch "
      "for"),
     ("policy_format_version", "evaluate {tmp}/version99.pt",
      "has policy format version 99; this atd3-sumo"),
@@ -113,7 +113,7 @@ def _inputs(tmp: Path, policy_path: Path) -> None:
     """Every broken file the cases name, written under ``tmp``."""
     payload = torch.load(policy_path, weights_only=True)
     for name, key, value in (("arch_unknown", "architecture", "transformer"),
-                             ("arch_mlp", "architecture", "mlp"), ("hidden32", "hidden_size", 32)):
+                             ("arch_mlp", "architecture", "mlp"), ("hidden48", "hidden_size", 48)):
         broken = copy.deepcopy(payload)
         broken["spec"][key] = value
         if value == "mlp":  # an MLP reads no driver vector: only its weights are wrong
