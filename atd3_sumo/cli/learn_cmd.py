@@ -131,13 +131,18 @@ def _train(args) -> int:
         raise ValueError(f"--config {args.config}: {exc}") from exc
     train, validation, test = (load_prepared(s, args.cache)
                                for s in ("train", "validation", "test"))
-    if distil is not None:
-        _check_teacher(args.teacher, train)
+    if distil is not None:  # refused before anything is written
+        from atd3_sumo.training.distillation import load_teacher
+
+        try:
+            load_teacher(args.teacher, train)
+        except ValueError as exc:
+            raise ValueError(f"--teacher {exc}") from exc
     args.out.mkdir(parents=True, exist_ok=True)
     if ensemble is not None:
         policy, stages = _train_ensemble(args, ensemble, train, validation)
     elif distil is not None:
-        policy, stages = _train_distilled(args, distil, validation)
+        policy, stages = _train_distilled(args, distil, train, validation)
     else:
         with StopRequest("training stops at its next checkpoint, keeping it") as stop:
             try:
@@ -154,23 +159,21 @@ def _train(args) -> int:
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     (args.out / "model_card.md").write_text(model_card(policy, metrics))
     md = policy.metadata
+    them = "students" if "distillation" in md else "members"  # of an ensemble's file
     if "best_update" in md:
         kept = f"update {md['best_update']}"
     elif "members" in md:
-        who = "students'" if "distillation" in md else "members'"
-        kept = f"{who} updates " + ", ".join(str(m["best_update"]) for m in md["members"])
+        kept = f"{them}' updates " + ", ".join(str(m["best_update"]) for m in md["members"])
     else:
         kept = f"epoch {md.get('best_epoch')}" + (
             " (the starting actor: TD3 did not improve on it)" if md.get("best_epoch") == -1
             else "")
-    them = "students" if "distillation" in md else "members"
     took = (f"trained in {wall_s:.0f} s" if "members" not in md else
             f"{them} trained in {wall_s:.0f} s of compute in all ({md['ensemble_wall_s']:.0f}"
             f" s wall in this run, finished {them} kept)")
-    member_dir = "student_k" if "distillation" in md else "member_k"
     print(f"{took}; best validation RMSPE {100 * md['val_rmspe']:.2f} % ({kept})")
     print(format_metrics(metrics, "test split"))
-    history = f"{member_dir}/history.jsonl" if "members" in md else "history.jsonl"
+    history = f"{them[:-1]}_k/history.jsonl" if "members" in md else "history.jsonl"
     print(f"wrote {args.out / 'policy.pt'}, {history}, metrics.json, model_card.md")
     return 0
 
@@ -241,20 +244,7 @@ def _distil_config(args, overrides: dict):
     return replace(config, seed=args.seed) if args.seed is not None else config
 
 
-def _check_teacher(path: Path, train) -> None:
-    """The teacher is an ensemble trained with its folds on this cache's training split."""
-    from atd3_sumo.policy_file import load_policy
-
-    teacher = load_policy(path)
-    if teacher.members < 2 or "members" not in teacher.metadata:
-        raise ValueError(f"--teacher {path}: not an ensemble trained with its folds "
-                         "(train --trainer ensemble)")
-    if teacher.metadata.get("train_digest") != train.digest():
-        raise ValueError(f"--teacher {path} was trained on another training split than "
-                         "--cache's: distil it on the cache it was trained on")
-
-
-def _train_distilled(args, config, validation):
+def _train_distilled(args, config, train, validation):
     """Distil (keeping finished students in OUT/student_k), join and calibrate."""
     from atd3_sumo.training.distillation import distil_ensemble
 
@@ -264,7 +254,7 @@ def _train_distilled(args, config, validation):
           "combination "
           f"and spread threshold are chosen on the {len(validation)} validation episodes",
           flush=True)
-    policy = distil_ensemble(args.teacher, config, validation, args.out, args.cache)
+    policy = distil_ensemble(args.teacher, config, train, validation, args.out, args.cache)
     _print_calibration(policy)
     return policy, [(f"{policy.members} students, summed", policy.metadata["train_time_s"])]
 

@@ -349,6 +349,15 @@ def train_closed_loop(config: ClosedLoopConfig, windows: WindowSource, train: Ep
                       on_validation)
 
 
+def cosine_schedule(optimiser, updates: int, final_fraction: float):
+    """Step sizes that decay along a cosine from the optimiser's own to ``final_fraction`` of
+    them at update ``updates`` (and stay there)."""
+    f = final_fraction
+    return torch.optim.lr_scheduler.LambdaLR(
+        optimiser,
+        lambda k: f + (1 - f) * 0.5 * (1 + np.cos(np.pi * min(k, updates) / updates)))
+
+
 def _per_driver(driver_id: np.ndarray, power: float) -> torch.Tensor:
     """Sampling weights of windows that give every driver the total weight n ** power, n
     its number of windows."""
@@ -384,9 +393,7 @@ def _train(config, windows, train, validation, progress, out_dir, resume, stop,
     if drivers is not None:
         groups.append({"params": [drivers.z], "lr": config.driver_lr})
     optimiser = torch.optim.Adam(groups, lr=config.learning_rate)
-    f, total = config.final_lr_fraction, config.updates
-    schedule = torch.optim.lr_scheduler.LambdaLR(
-        optimiser, lambda k: f + (1 - f) * 0.5 * (1 + np.cos(np.pi * min(k, total) / total)))
+    schedule = cosine_schedule(optimiser, config.updates, config.final_lr_fraction)
     policy = Policy(actor, config.actor, normalizer, dt_s=train.dt_s,
                     envelope=TrainingEnvelope.of(train))
     history: list[dict] = []

@@ -49,12 +49,12 @@ from atd3_sumo.observation import make_observation, warmup_steps
 from atd3_sumo.policy_file import Policy, ensemble_policy, load_policy
 from atd3_sumo.scoring import score
 from atd3_sumo.torch_threads import one_torch_thread
-from atd3_sumo.training.closed_loop import ClosedLoopConfig, Windows, simulate, window_source
+from atd3_sumo.training.closed_loop import ClosedLoopConfig, Windows, cosine_schedule, simulate
 from atd3_sumo.training.ensemble import (
     calibrate,
+    held_out_split,
     joined_record,
     run_member_jobs,
-    without_drivers,
 )
 
 
@@ -155,12 +155,11 @@ def distil_member(member: Policy, windows: Windows, fold: EpisodeSet, config: Di
                          f"{T + config.rollout_steps}")
     data = [torch.from_numpy(np.asarray(a, dtype=np.float32)) for a in windows.motion]
     z_of = _driver_vectors(member, windows.driver_id)
+    pool = None if z_of is None else torch.unique(z_of, dim=0)  # the drivers to draw from
     policy = Policy(student, spec, member.normalizer, dt_s=member.dt_s,
                     envelope=member.envelope, drivers=member.drivers)
     optimiser = torch.optim.Adam(student.parameters(), lr=config.learning_rate)
-    f, total = config.final_lr_fraction, config.updates
-    schedule = torch.optim.lr_scheduler.LambdaLR(
-        optimiser, lambda k: f + (1 - f) * 0.5 * (1 + np.cos(np.pi * min(k, total) / total)))
+    schedule = cosine_schedule(optimiser, config.updates, config.final_lr_fraction)
     teacher, norm = member.actor, member.normalizer
     history, terms = [], []
     best = {"key": (np.inf, np.inf), "state": copy.deepcopy(student.state_dict()), "update": 0}
@@ -168,7 +167,7 @@ def distil_member(member: Policy, windows: Windows, fold: EpisodeSet, config: Di
     for update in range(1, config.updates + 1):
         pick = torch.randint(len(data[0]), (config.batch_size,), generator=generator)
         speed, leader, gap = (d[pick] for d in data)
-        z = None if z_of is None else _rollout_drivers(z_of, pick, config, generator)
+        z = None if z_of is None else _rollout_drivers(z_of, pool, pick, config, generator)
         states, z_rows, g_student = _rollout_states(
             teacher, student, norm, speed, leader, gap, T, half, member.dt_s, z,
             with_grad=config.barrier_weight > 0)
@@ -229,21 +228,26 @@ def fold_check(member: Policy, student: Policy, fold: EpisodeSet, seed: int) -> 
     (the same draws at every check): RMSPE, collisions, and the mean squared difference of
     its accelerations from its member's on the states it reached, (m/s²)²."""
     T = warmup_steps(student.history_steps)
-    unknown = rollout(student, fold, T)
-    metrics = score(unknown, fold, T)
-    runs = [(unknown, None)]
-    drawn_collisions = 0
+    drivers = [None]
     if student.drivers is not None:
-        z = student.drivers.sample(np.random.default_rng(seed), len(fold))
-        drawn = rollout(student.as_drivers(z), fold, T)
-        drawn_collisions = int(drawn.collided.sum())
-        runs.append((drawn, z))
-    errors = []
-    for run, z in runs:
+        drivers.append(student.drivers.sample(np.random.default_rng(seed), len(fold)))
+    runs, errors = [], []
+    for z in drivers:
+        decided = []  # the student's accelerations as it drove, not decided again
+
+        def drive(states, z=z, decided=decided):
+            out = student.act(states, z)
+            decided.append(out.accel_mps2)
+            return out
+
+        run = rollout(drive, fold, T)
         states = run.states.reshape(-1, T, run.observations.shape[-1])
         rows = None if z is None else np.repeat(z, run.speed_mps.shape[1], axis=0)
-        errors.append((student.act(states, rows).accel_mps2
+        errors.append((np.stack(decided, axis=1).reshape(-1)
                        - member.act(states, rows).accel_mps2) ** 2)
+        runs.append(run)
+    metrics = score(runs[0], fold, T)
+    drawn_collisions = int(runs[1].collided.sum()) if len(runs) > 1 else 0
     return {"val_rmspe": metrics.rmspe,
             "val_rmspe_driver_mean": float(np.mean(list(metrics.per_driver_rmspe.values()))),
             "val_collisions": metrics.collisions, "val_drawn_collisions": drawn_collisions,
@@ -263,11 +267,10 @@ def _driver_vectors(member: Policy, driver_ids: np.ndarray) -> torch.Tensor | No
     return z[torch.tensor([row[d] for d in driver_ids.astype(str).tolist()])]
 
 
-def _rollout_drivers(z_of: torch.Tensor, pick: torch.Tensor, config: DistillConfig,
-                     generator: torch.Generator) -> torch.Tensor:
-    """The z of each picked window's rollout: 0 (the unknown driver), a training driver
-    drawn at random, or the window's own driver, in ``config``'s shares."""
-    drivers = torch.unique(z_of, dim=0)
+def _rollout_drivers(z_of: torch.Tensor, drivers: torch.Tensor, pick: torch.Tensor,
+                     config: DistillConfig, generator: torch.Generator) -> torch.Tensor:
+    """The z of each picked window's rollout: 0 (the unknown driver), one of ``drivers``
+    drawn at random, or the window's own driver (``z_of[pick]``), in ``config``'s shares."""
     u = torch.rand(len(pick), generator=generator)
     unknown = u < config.unknown_driver_share
     drawn = ~unknown & (u < config.unknown_driver_share + config.drawn_driver_share)
@@ -310,10 +313,8 @@ def _distil_job(teacher_path: str, k: int, config: DistillConfig, cache_dir, out
     teacher = load_policy(teacher_path)
     held_out = teacher.metadata["members"][k]["held_out_drivers"]
     recipe = ClosedLoopConfig.from_dict(teacher.metadata["config"]["member"])
-    train = load_split("train", cache_dir)
-    fold = train.subset(np.flatnonzero(np.isin(train.driver_id.astype(str), held_out)))
-    rows = warmup_steps(teacher.history_steps) + config.rollout_steps
-    windows = without_drivers(window_source(recipe, train, cache_dir), frozenset(held_out))(rows)
+    fold, windows = held_out_split(recipe, load_split("train", cache_dir), held_out, cache_dir)
+    windows = windows(warmup_steps(teacher.history_steps) + config.rollout_steps)
     with one_torch_thread():
         student, history = distil_member(
             teacher.member(k), windows, fold, config, config.seed + k,
@@ -324,17 +325,29 @@ def _distil_job(teacher_path: str, k: int, config: DistillConfig, cache_dir, out
     return str(out_dir / "policy.pt")
 
 
-def distil_ensemble(teacher_path: str | Path, config: DistillConfig, validation: EpisodeSet,
-                    out_dir: str | Path, cache_dir=None, progress: bool = True) -> Policy:
-    """Distil every member of the ensemble at ``teacher_path`` (trained by
-    :func:`~atd3_sumo.training.ensemble.train_ensemble` on the prepared cache ``cache_dir``)
-    under ``out_dir/student_k`` (a finished student is kept), then join and calibrate the
-    students on ``validation``: the students' ensemble policy (not yet written)."""
-    start = time.perf_counter()
-    teacher = load_policy(teacher_path)
+def load_teacher(path: str | Path, train: EpisodeSet) -> Policy:
+    """The ensemble at ``path``, refused unless it was trained with its folds recorded
+    (:func:`~atd3_sumo.training.ensemble.train_ensemble`) on ``train``."""
+    teacher = load_policy(path)
     if teacher.members < 2 or "members" not in teacher.metadata:
-        raise ValueError(f"{teacher_path} is no ensemble trained with its folds recorded: "
-                         "distillation needs an ensemble of train --trainer ensemble")
+        raise ValueError(f"{path}: not an ensemble trained with its folds recorded "
+                         "(train --trainer ensemble)")
+    if teacher.metadata.get("train_digest") != train.digest():
+        raise ValueError(f"{path} was trained on another training split: distil it on the "
+                         "prepared cache it was trained on")
+    return teacher
+
+
+def distil_ensemble(teacher_path: str | Path, config: DistillConfig, train: EpisodeSet,
+                    validation: EpisodeSet, out_dir: str | Path, cache_dir=None,
+                    progress: bool = True) -> Policy:
+    """Distil every member of the ensemble at ``teacher_path`` (trained by
+    :func:`~atd3_sumo.training.ensemble.train_ensemble` on ``train``, the training split of
+    the prepared cache ``cache_dir``) under ``out_dir/student_k`` (a finished student is
+    kept), then join and calibrate the students on ``validation``: the students' ensemble
+    policy (not yet written)."""
+    start = time.perf_counter()
+    teacher = load_teacher(teacher_path, train)
     out_dir = Path(out_dir)
     jobs, paths = [], []
     for k in range(teacher.members):

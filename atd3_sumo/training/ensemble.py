@@ -135,6 +135,14 @@ def without_drivers(windows: WindowSource, drivers: frozenset[str]) -> WindowSou
     return cut
 
 
+def held_out_split(recipe: ClosedLoopConfig, train: EpisodeSet, held_out: list[str],
+                   cache_dir=None) -> tuple[EpisodeSet, WindowSource]:
+    """A member's fold (the training episodes of ``held_out``) and its training windows
+    (``recipe``'s, less every window of ``held_out``)."""
+    fold = train.subset(np.flatnonzero(np.isin(train.driver_id.astype(str), held_out)))
+    return fold, without_drivers(window_source(recipe, train, cache_dir), frozenset(held_out))
+
+
 def _train_member(config: ClosedLoopConfig, held_out: list[str], cache_dir, out_dir: Path,
                   queue) -> str:
     """One member, in its own process: trained without ``held_out``, kept by them."""
@@ -142,8 +150,7 @@ def _train_member(config: ClosedLoopConfig, held_out: list[str], cache_dir, out_
     from atd3_sumo.training.td3 import write_history
 
     train = load_split("train", cache_dir)
-    fold = train.subset(np.flatnonzero(np.isin(train.driver_id.astype(str), held_out)))
-    windows = without_drivers(window_source(config, train, cache_dir), frozenset(held_out))
+    fold, windows = held_out_split(config, train, held_out, cache_dir)
     result = train_closed_loop(
         config, windows, train, fold, progress=False, out_dir=out_dir,
         resume=(out_dir / "checkpoint.pt").is_file(),

@@ -104,7 +104,8 @@ def test_rollouts_are_driven_by_unknown_own_and_drawn_drivers_in_their_shares():
 
     z_of = torch.tensor([[1.0, 0.0], [0.0, 1.0], [2.0, 2.0]]).repeat(400, 1)  # 3 drivers
     pick = torch.arange(len(z_of))
-    z = _rollout_drivers(z_of, pick, DistillConfig(), torch.Generator().manual_seed(0))
+    z = _rollout_drivers(z_of, torch.unique(z_of, dim=0), pick, DistillConfig(),
+                         torch.Generator().manual_seed(0))
     unknown = (z == 0).all(1)
     own = (z == z_of).all(1) & ~unknown
     drawn = ~unknown & ~own
