@@ -15,6 +15,7 @@ from atd3_sumo.sumo.control.distraction import GlanceProcess
 from atd3_sumo.sumo.control.failsafe import (
     FailSafeConfig,
     apply_failsafes,
+    keeps_gap_at_decel,
     safe_speed_mps,
     stopping_distance_m,
 )
@@ -198,6 +199,19 @@ def test_stopping_distances_by_hand():
     assert stopping_distance_m(1.0, 2.5, 0.1, ballistic=False) == pytest.approx(0.15)
     assert stopping_distance_m(1.0, 2.5, 0.1, ballistic=True) == pytest.approx(0.2)
     assert stopping_distance_m(0.0, 7.5, 0.1, ballistic=False) == 0.0
+
+
+def test_keeping_the_gap_at_decel_by_hand():
+    """Ballistic, 10 m/s behind a standing car, braking at 4.5 m/s² from now covers
+    10²/(2·4.5) = 11.11 m: SUMO's gap of 2.5 m is kept from a gap of 13.61 m on, not from
+    13.55 m; Euler covers the exact sum 0.1·(9.55 + 9.10 + ... + 0.10) = 10.615 m, of which
+    the safe speed's bound is a little above: kept from 13.2 m, not 13.0 m."""
+    kept = [bool(keeps_gap_at_decel(g, 10.0, 0.0, 0.1, 4.5, 4.5, 2.5, True))
+            for g in (13.55, 13.67)]
+    assert kept == [False, True]
+    kept = [bool(keeps_gap_at_decel(g, 10.0, 0.0, 0.1, 4.5, 4.5, 2.5, False))
+            for g in (13.0, 13.2)]
+    assert kept == [False, True]
 
 
 @pytest.mark.parametrize("ballistic", [False, True])

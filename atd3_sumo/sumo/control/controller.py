@@ -47,6 +47,12 @@ Life cycle (the reason is written to the trace):
   threshold (:class:`atd3_sumo.envelope.SpreadThreshold`); which of the two tests applies
   is ``ControllerConfig.envelope_rule``; SUMO drives for this step (``envelope='allow'``
   keeps learned control and only counts it);
+- ``gap_floor``: an envelope hand-over (``out_of_envelope``, ``uncertain``) that SUMO's
+  model, braking at its vType's decel, could not keep at SUMO's collision gap (a cut-in, a
+  leader braking harder than assumed): SUMO's models do not always brake beyond decel
+  (RESCO ingolstadt21 had a collision so), so the controller keeps it and the fail-safes'
+  bounds alone brake it, up to emergencyDecel, with no learned command; SUMO drives again
+  once braking at decel keeps the gap;
 - ``invalid_action``: the actor returned NaN or inf; SUMO drives for this step;
 - ``too_close``: under the ballistic update, nearer SUMO's collision gap than any commanded
   speed can keep (:func:`~atd3_sumo.sumo.control.failsafe.can_keep_gap`: a vehicle SUMO
@@ -92,7 +98,12 @@ from atd3_sumo.observation import N_FEATURES, make_observation
 from atd3_sumo.policy_file import Policy, PolicyOutput
 from atd3_sumo.sumo.control.collision_rule import CollisionRule
 from atd3_sumo.sumo.control.distraction import GlanceProcess
-from atd3_sumo.sumo.control.failsafe import FailSafeConfig, apply_failsafes, can_keep_gap
+from atd3_sumo.sumo.control.failsafe import (
+    FailSafeConfig,
+    apply_failsafes,
+    can_keep_gap,
+    keeps_gap_at_decel,
+)
 from atd3_sumo.sumo.control.right_of_way import (
     STOP_LINE_PREFIX,
     SignalEntries,
@@ -654,12 +665,14 @@ class LearnedDriverController:
         states = self.window[obs["slots"][k]]
         envelope = self.policy.envelope if self.rule != "spread" else None
         handover = self.config.envelope == "handover"
+        unsure = np.array([], int)  # envelope hand-overs
         if envelope is not None and len(k):
             inside = envelope.contains(states[:, -1])
             in_envelope[k] = inside
             if handover:
                 reason[k[~inside]] = "out_of_envelope"
-                k, states = k[inside], states[inside]
+                unsure, k, states = k[~inside], k[inside], states[inside]
+        accel, attention = np.zeros(0), np.zeros((0, self.T))
         if len(k):
             out = self.policy.act(states, self.driver_z[obs["slots"][k]]
                                   if self.policy.driver_dim else None)
@@ -668,12 +681,21 @@ class LearnedDriverController:
                 in_envelope[k] = np.where(in_envelope[k] == 0, 0, sure)
                 if handover:
                     reason[k[~sure]] = "uncertain"
+                    unsure = np.concatenate([unsure, k[~sure]])
                     k, out = k[sure], _rows(out, sure)
             valid = np.isfinite(out.accel_mps2)
+            attention = np.full((len(k), self.T), np.nan)
             if out.attention is not None:
-                valid &= np.isfinite(out.attention).all(axis=1)
+                attention = out.attention
+                valid &= np.isfinite(attention).all(axis=1)
             reason[k[~valid]] = "invalid_action"
-            k, accel = k[valid], out.accel_mps2[valid]
+            k, accel, attention = k[valid], out.accel_mps2[valid], attention[valid]
+        floor = self._gap_floor(obs, unsure)
+        if len(floor):  # the fail-safes' bounds alone: a command no bound undercuts
+            k = np.concatenate([k, floor])
+            accel = np.concatenate([accel, self.accel_mps2[obs["slots"][floor]]])
+            attention = np.concatenate([attention, np.full((len(floor), self.T), np.nan)])
+        if len(k):
             slots = obs["slots"][k]
             # no rule where contact is the rule (the shipped scenarios): nothing to read
             collision = self._collision_rule(obs["leader"][k], slots) \
@@ -684,9 +706,8 @@ class LearnedDriverController:
                     obs["gap_m"][k], obs["speed_mps"][k], obs["leader_speed_mps"][k],
                     self._interval_s, leader_decel, rule_gap, ballistic=True)
                 reason[k[~keep]] = "too_close"
-                k, accel, slots = k[keep], accel[keep], slots[keep]
+                k, accel, attention, slots = k[keep], accel[keep], attention[keep], slots[keep]
                 collision = tuple(x[keep] for x in collision)
-                valid[np.flatnonzero(valid)[~keep]] = False
             a, why = apply_failsafes(accel, obs["speed_mps"][k], obs["gap_m"][k],
                                      obs["leader_speed_mps"][k],
                                      np.minimum(obs["lane_limit_mps"][k],
@@ -695,13 +716,30 @@ class LearnedDriverController:
                                      self.config.failsafe,
                                      self.emergency_decel_mps2[slots], self.accel_mps2[slots],
                                      collision, self.ballistic)
-            commanded[k], applied[k], reason[k] = accel, a, why
-            if out.attention is not None:
-                beta[k] = out.attention[valid]
+            commanded[k], applied[k], reason[k], beta[k] = accel, a, why, attention
+            held = np.isin(k, floor)
+            commanded[k[held]], reason[k[held]] = np.nan, "gap_floor"
         ready = np.zeros(n, bool)
         ready[k] = True
         return {"ready": ready, "commanded": commanded, "applied": applied, "beta": beta,
                 "in_envelope": in_envelope}
+
+    def _gap_floor(self, obs: dict, rows: np.ndarray) -> np.ndarray:
+        """The envelope hand-overs ``rows`` that SUMO's model, braking at its vType's decel,
+        could not keep at SUMO's collision gap (plus the fail-safe's margin) from its
+        leader: the collision-gap floor brakes them instead, up to emergencyDecel."""
+        slots = obs["slots"][rows]
+        ruled = self.collision_gap_m[slots] > 0
+        rows, slots = rows[ruled], slots[ruled]
+        if not len(rows):
+            return rows
+        rule_gap, decel, leader_decel = self._collision_rule(obs["leader"][rows], slots)
+        kept = keeps_gap_at_decel(obs["gap_m"][rows], obs["speed_mps"][rows],
+                                  obs["leader_speed_mps"][rows], self._interval_s,
+                                  leader_decel, decel,
+                                  rule_gap + self.config.failsafe.collision_margin_m,
+                                  self.ballistic)
+        return rows[(rule_gap > 0) & ~kept]
 
     def _collision_rule(self, leaders, slots) -> tuple:
         """(collision gap, decel, leader's apparent decel) of SUMO's rule towards each

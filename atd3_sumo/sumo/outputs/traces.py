@@ -37,9 +37,11 @@ HANDOVER_REASONS = ("warmup", "no_leader", "lane_end", "right_of_way", "junction
                     "out_of_envelope", "uncertain", "invalid_action", "too_close")
 """Reasons for which SUMO drives a learned vehicle for a step."""
 INTERVENTION_REASONS = ("vehicle_limit", "speed_limit", "zone_limit", "safe_speed",
-                        "collision_gap")
+                        "collision_gap", "gap_floor")
 """Reasons for which a fail-safe bounded a learned acceleration
-(atd3_sumo.sumo.control.failsafe)."""
+(atd3_sumo.sumo.control.failsafe), or ('gap_floor') braked a driver the envelope would
+have handed to SUMO, whose model could not keep SUMO's collision gap braking at decel
+(atd3_sumo.sumo.control.controller)."""
 _STRING_COLUMNS = {"vehicle", "edge", "lane", "leader", "control", "reason"}
 _BOOL_COLUMNS = {"in_zone", "in_ad", "glancing"}
 
