@@ -6,11 +6,11 @@ atomically)."""
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from atd3_sumo.interrupt import write_atomically
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6.4, 4.8), layout=None,
@@ -25,17 +25,7 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6.4, 4.8), layout=Non
 
 def save_png(fig, path: Path, dpi: int = 120) -> Path:
     """Write the figure as a PNG, whole or not at all (a temporary file renamed)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
 
 
 def plot_speed_traces(path: Path, time_s: np.ndarray, observed_mps: np.ndarray,

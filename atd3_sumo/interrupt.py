@@ -1,10 +1,17 @@
-"""Stop long work cleanly on SIGINT or SIGTERM: the signal sets a flag, the loop checks it
-at a point where everything done so far is kept (the end of a training epoch), and stops."""
+"""Nothing lost when work stops: long work stops cleanly on SIGINT or SIGTERM (the signal
+sets a flag, the loop checks it at a point where everything done so far is kept, the end of
+a training epoch, and stops), and every file that must not be read half-written (policy
+files, checkpoints, results, figures) is written whole or not at all
+(:func:`write_atomically`)."""
 
 from __future__ import annotations
 
+import os
+import secrets
 import signal
 import sys
+from collections.abc import Callable
+from pathlib import Path
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -53,3 +60,48 @@ class StopRequest:
 
     def __exit__(self, *exc) -> None:
         self._restore()
+
+
+def write_atomically(path: str | Path, write: Callable[[Path], object]) -> Path:
+    """Write ``path`` whole or not at all: ``write(tmp)`` fills a new hidden sibling (of the
+    same suffix, so writers that read the format from it, such as matplotlib, keep it), which
+    is then renamed over ``path``; on failure it is removed and ``path`` is as it was. The
+    file gets the mode a plain ``open`` gives (0666 less the umask), so colleagues can read a
+    policy file on a shared disk as they can read its folder. Returns ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _new_sibling(path, "", f".tmp{path.suffix}",
+                       lambda p: os.close(os.open(p, os.O_CREAT | os.O_EXCL | os.O_WRONLY,
+                                                  0o666)))
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_text_atomically(path: str | Path, text: str) -> Path:
+    """:func:`write_atomically` of a text file (UTF-8)."""
+    return write_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def staging_dir(path: str | Path) -> Path:
+    """A new empty hidden folder beside ``path`` (``.NAME.partial-XXXXXXXX``), to build a
+    folder of outputs in and rename over ``path`` once whole; of the mode a plain ``mkdir``
+    gives (0777 less the umask), not ``tempfile.mkdtemp``'s 0700."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _new_sibling(path, "partial-", "", lambda p: os.mkdir(p, 0o777))
+
+
+def _new_sibling(path: Path, prefix: str, suffix: str, create: Callable[[Path], object]) -> Path:
+    """``create`` the hidden sibling ``.NAME.<prefix><random><suffix>`` of ``path`` under a
+    name nothing has yet (the OS applies the umask to the mode ``create`` asks for)."""
+    while True:
+        sibling = path.with_name(f".{path.name}.{prefix}{secrets.token_hex(4)}{suffix}")
+        try:
+            create(sibling)
+            return sibling
+        except FileExistsError:
+            continue

@@ -9,8 +9,6 @@ digest, metrics, code version, config). :func:`load_policy` needs none of the tr
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -21,6 +19,7 @@ import torch
 from atd3_sumo import __version__
 from atd3_sumo.driver_population import DriverPopulation
 from atd3_sumo.envelope import SpreadThreshold, TrainingEnvelope
+from atd3_sumo.interrupt import write_atomically
 from atd3_sumo.models.actors import COMBINES, ActorSpec, build_actor, ensemble_of
 from atd3_sumo.observation import FEATURES, ObsNormalizer
 
@@ -220,14 +219,7 @@ def save_policy(path, actor, spec: ActorSpec, normalizer: ObsNormalizer,
         "drivers": None if drivers is None else drivers.to_dict(),
         "spread_threshold": None if spread_threshold is None else spread_threshold.to_dict(),
     }
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_atomically(path, lambda tmp: torch.save(payload, tmp))
 
 
 def load_policy(path: str | Path) -> Policy:

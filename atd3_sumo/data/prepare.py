@@ -15,7 +15,6 @@ import hashlib
 import json
 import os
 import shutil
-import tempfile
 from collections import Counter, defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ from atd3_sumo.data.episodes import SPLITS, cut_episodes, split_by_driver
 from atd3_sumo.data.formats.discover import LOADERS, MANIFEST, SourceFile, discover
 from atd3_sumo.data.paths import default_cache_dir, default_source_dir
 from atd3_sumo.data.table import PAIR_COLUMNS, DataValidationError, IngestReport
+from atd3_sumo.interrupt import staging_dir
 
 MANIFEST_FILE = "manifest.json"
 CACHE_FORMAT = 2
@@ -278,7 +278,7 @@ def _split_counts(splits: dict[str, EpisodeSet]) -> dict:
 def _write_atomically(out: Path, splits: dict[str, EpisodeSet], manifest: dict) -> None:
     """Write into a temporary sibling of ``out``, then swap it in with renames."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    tmp = staging_dir(out)
     try:
         for name, es in splits.items():
             es.save(tmp / f"{name}.npz")

@@ -38,8 +38,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -60,6 +58,7 @@ from atd3_sumo.evaluation.driver_protocols import (
     run_protocol,
 )
 from atd3_sumo.figures import plot_attention_over_time, plot_speed_traces
+from atd3_sumo.interrupt import write_text_atomically
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams
 from atd3_sumo.policy_file import load_policy
@@ -231,14 +230,6 @@ def train_method(method: str, method_cfg, splits: tuple[EpisodeSet, EpisodeSet, 
     return result.policy, time.perf_counter() - start, record
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def _config_json(method_cfg) -> dict:
     return json.loads(json.dumps(asdict(method_cfg), default=str))
 
@@ -286,7 +277,7 @@ def _run_one(method, seed, config, splits, windows, out: Path, progress):
                 old["record"]["protocols"] = _protocols(driver, seed, config, splits, windows,
                                                         out, progress)
                 old["config"] = cfg_json
-                _write_atomic(run_path, json.dumps(old, indent=1, default=float))
+                write_text_atomically(run_path, json.dumps(old, indent=1, default=float))
             return old["row"], driver, old["driver_sums"]
     start_from = None
     if method == "ATD3":  # TD3 starts from this seed's Attn-CL actor
@@ -315,9 +306,9 @@ def _run_one(method, seed, config, splits, windows, out: Path, progress):
         "collisions": metrics.collisions, "test_episodes": metrics.episodes,
         "test_drivers": metrics.drivers, "train_time_s": train_time_s,
     }
-    _write_atomic(run_path, json.dumps({"row": row, "config": cfg_json, "data_digest": data_digest,
-                                        "driver_sums": sums, "record": record},
-                                       indent=1, default=float))
+    write_text_atomically(run_path, json.dumps(
+        {"row": row, "config": cfg_json, "data_digest": data_digest, "driver_sums": sums,
+         "record": record}, indent=1, default=float))
     return row, driver, sums
 
 
@@ -481,19 +472,19 @@ def run_benchmark(config: BenchmarkConfig, train: EpisodeSet, validation: Episod
                           f"trained in {row['train_time_s']:.0f} s", flush=True)
         runs = pd.DataFrame(rows)
         table = summarise(runs, {m: rmspe_intervals(v) for m, v in sums.items()})
-        _write_atomic(out / "runs.csv", runs.to_csv(index=False))
-        _write_atomic(out / "table1.csv", table.to_csv(index=False))
+        write_text_atomically(out / "runs.csv", runs.to_csv(index=False))
+        write_text_atomically(out / "table1.csv", table.to_csv(index=False))
         header = (f"Closed-loop results on {len(splits[2])} test episodes "
                   f"({len(np.unique(splits[2].driver_id))} drivers); "
                   f"trained on {len(splits[0])} episodes, selected on "
                   f"{len(splits[1])}; {config.seeds} seed(s); training time of all runs "
                   f"{runs.train_time_s.sum():.0f} s (this invocation: "
                   f"{time.perf_counter() - start:.0f} s, reused runs included).")
-        _write_atomic(out / "table1.md", table_markdown(table, header))
+        write_text_atomically(out / "table1.md", table_markdown(table, header))
         if "ATD3-pop" in config.methods:
             drivers = protocol_table(protocol_rows(config, out))
-            _write_atomic(out / "drivers.json", json.dumps(drivers, indent=1))
-            _write_atomic(out / "drivers.md", protocol_markdown(drivers, (
+            write_text_atomically(out / "drivers.json", json.dumps(drivers, indent=1))
+            write_text_atomically(out / "drivers.md", protocol_markdown(drivers, (
                 f"ATD3-pop under the three driver protocols, {config.seeds} seed(s) "
                 f"(± the spread over seeds, over seeds × {config.protocols.population_samples}"
                 " draws for z drawn; personal: the first "

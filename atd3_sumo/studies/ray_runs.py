@@ -29,13 +29,12 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from atd3_sumo.interrupt import StopRequest
+from atd3_sumo.interrupt import StopRequest, write_text_atomically
 
 RAY_HINT = "`pip install 'atd3-sumo[study]'` (or `pip install ray`)"
 
@@ -110,11 +109,8 @@ class ResultCache:
 
     def put(self, key: str, result: dict) -> None:
         """Keep a result; written to a temporary file first, so it is whole or absent."""
-        self.directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=f".{key}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            json.dump({"key": key, "result": result}, fh, indent=1)
-        os.replace(tmp, self.path(key))
+        write_text_atomically(self.path(key), json.dumps({"key": key, "result": result},
+                                                         indent=1))
 
 
 def run_all(fn, jobs: dict[str, dict], cache: ResultCache, cfg: ParallelConfig,

@@ -12,7 +12,6 @@ to a temporary name and renamed into place, so a report is whole or absent.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from atd3_sumo.figures import new_figure, save_png
+from atd3_sumo.interrupt import write_text_atomically
 from atd3_sumo.paired_stats import (
     BETTER,
     Estimate,
@@ -476,20 +476,14 @@ def plot_occupancy(occupancy: pd.DataFrame, path: Path) -> None:
     save_png(fig, path, dpi=110)
 
 
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_report(out_dir: Path, layout, cfg, sites, runs: pd.DataFrame,
                  occupancy: pd.DataFrame, summary: pd.DataFrame, policy_name: str) -> None:
     """Write every report file into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_text(out_dir / "placement.csv", runs.to_csv(index=False))
-    _write_text(out_dir / "occupancy.csv", occupancy.to_csv(index=False))
-    _write_text(out_dir / "summary.csv", summary.to_csv(index=False))
-    _write_text(out_dir / "summary.md", markdown(layout, cfg, sites, runs, summary,
+    write_text_atomically(out_dir / "placement.csv", runs.to_csv(index=False))
+    write_text_atomically(out_dir / "occupancy.csv", occupancy.to_csv(index=False))
+    write_text_atomically(out_dir / "summary.csv", summary.to_csv(index=False))
+    write_text_atomically(out_dir / "summary.md", markdown(layout, cfg, sites, runs, summary,
                                                  policy_name))
     if HEADLINE in summary:  # some run finished
         plot_placements(summary, cfg.thresholds, out_dir / "placement.png")

@@ -26,6 +26,7 @@ from deap import algorithms, base, creator, tools
 
 from atd3_sumo.data.episode_set import EpisodeSet
 from atd3_sumo.envs.rollout import rollout
+from atd3_sumo.interrupt import write_text_atomically
 from atd3_sumo.observation import HISTORY_STEPS
 from atd3_sumo.physics import IDMParams, idm_accel
 
@@ -249,10 +250,7 @@ def calibrate_cma_cached(episodes: EpisodeSet, cache_dir: str | Path,
     if path.is_file():
         return IDMParams(**json.loads(path.read_text())["params"])
     result = calibrate_cma(episodes, config, history)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result.to_json(), indent=1))
-    tmp.replace(path)
+    write_text_atomically(path, json.dumps(result.to_json(), indent=1))
     return result.params
 
 

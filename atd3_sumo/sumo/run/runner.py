@@ -28,7 +28,6 @@ import os
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 import time
 import warnings
@@ -37,6 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
+from atd3_sumo.interrupt import staging_dir
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.control.controller import ControllerConfig, LearnedDriverController
 from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
@@ -339,8 +339,7 @@ def _run(setup, scenario: Scenario, policy: Policy, out_dir, cfg: RunConfig,
     """Stage, simulate, move into place (see the module docstring); the summary is
     ``head``, the simulation's, ``tail``."""
     out_dir = Path(out_dir).resolve()
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.partial-"))
+    staging = staging_dir(out_dir)
     try:
         with StopSignals() as stop:
             summary = {**head, **_simulate(setup(staging), scenario, policy, staging, cfg,
