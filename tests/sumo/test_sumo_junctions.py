@@ -306,8 +306,9 @@ def test_an_uncertain_driver_cut_in_on_is_braked_by_the_collision_floor(nets, tm
     decision meets), at 10 m/s, when a car is put 12 m ahead of it, nearly standing: SUMO's
     rule (Krauss: minGap, 2.5 m) cannot be kept braking at decel (10²/(2·4.5) = 11.1 m
     beyond 9.5 m of room), so the controller keeps it, and the fail-safes' bounds alone
-    brake it (reason gap_floor, no learned command, up to its emergencyDecel) wherever, by
-    the trace's own numbers, braking at decel would not keep that gap; then SUMO's again."""
+    brake it (control 'failsafe', reason gap_floor, no learned command, up to its
+    emergencyDecel) wherever, by the trace's own numbers, braking at decel would not keep
+    that gap; then SUMO's again."""
     from dataclasses import replace
 
     from atd3_sumo.envelope import SpreadThreshold
@@ -338,7 +339,9 @@ def test_an_uncertain_driver_cut_in_on_is_braked_by_the_collision_floor(nets, tm
     assert floor.sum() >= 2 and summary["interventions_vehicle_steps"]["gap_floor"] == \
         floor.sum()
     held = behind[floor]
-    assert (held["control"] == "learned").all() and held["accel_cmd_mps2"].isna().all()
+    assert (held["control"] == "failsafe").all() and held["accel_cmd_mps2"].isna().all()
+    # not learned control: the actor commanded nothing
+    assert summary["learned_control_steps"] == (trace["control"] == "learned").sum() == 0
     assert held["accel_applied_mps2"].min() < -4.5
     assert held["accel_applied_mps2"].min() >= -FailSafeConfig().emergency_decel_mps2 - 1e-9
     # exactly where braking at decel would not keep SUMO's gap (+ the fail-safe's margin)

@@ -51,8 +51,8 @@ Life cycle (the reason is written to the trace):
   model, braking at its vType's decel, could not keep at SUMO's collision gap (a cut-in, a
   leader braking harder than assumed): SUMO's models do not always brake beyond decel
   (RESCO ingolstadt21 had a collision so), so the controller keeps it and the fail-safes'
-  bounds alone brake it, up to emergencyDecel, with no learned command; SUMO drives again
-  once braking at decel keeps the gap;
+  bounds alone brake it, up to emergencyDecel, with no learned command (the trace's control
+  'failsafe': not learned control); SUMO drives again once braking at decel keeps the gap;
 - ``invalid_action``: the actor returned NaN or inf; SUMO drives for this step;
 - ``too_close``: under the ballistic update, nearer SUMO's collision gap than any commanded
   speed can keep (:func:`~atd3_sumo.sumo.control.failsafe.can_keep_gap`: a vehicle SUMO
@@ -717,12 +717,12 @@ class LearnedDriverController:
                                      self.emergency_decel_mps2[slots], self.accel_mps2[slots],
                                      collision, self.ballistic)
             commanded[k], applied[k], reason[k], beta[k] = accel, a, why, attention
-            held = np.isin(k, floor)
-            commanded[k[held]], reason[k[held]] = np.nan, "gap_floor"
-        ready = np.zeros(n, bool)
-        ready[k] = True
-        return {"ready": ready, "commanded": commanded, "applied": applied, "beta": beta,
-                "in_envelope": in_envelope}
+            floor = k[np.isin(k, floor)]  # those the ballistic test left ours
+            commanded[floor], reason[floor] = np.nan, "gap_floor"
+        ready, held = np.zeros(n, bool), np.zeros(n, bool)
+        ready[k], held[floor] = True, True
+        return {"ready": ready, "held": held, "commanded": commanded, "applied": applied,
+                "beta": beta, "in_envelope": in_envelope}
 
     def _gap_floor(self, obs: dict, rows: np.ndarray) -> np.ndarray:
         """The envelope hand-overs ``rows`` that SUMO's model, braking at its vType's decel,
@@ -794,7 +794,8 @@ class LearnedDriverController:
             "speed_mps": obs["speed_mps"], "gap_m": obs["gap_m"], "dv_mps": obs["dv_mps"],
             "leader": obs["leader"], "in_zone": in_zone(self.scenario.zones, obs["chainage_m"]),
             "in_ad": in_ad,
-            "glancing": obs["glancing"], "control": np.where(ready, "learned", "sumo"),
+            "glancing": obs["glancing"],
+            "control": np.select([decision["held"], ready], ["failsafe", "learned"], "sumo"),
             "accel_cmd_mps2": decision["commanded"], "accel_applied_mps2": applied,
             "beta": decision["beta"],
             # NaN for drivers SUMO drove (β is NaN there)

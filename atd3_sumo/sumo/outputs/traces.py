@@ -11,14 +11,16 @@ Columns (SI units in the names):
 vehicle, time_s, edge, lane, position_m (on the lane), chainage_m (along the main line,
 NaN off it), speed_mps, gap_m (bumper to bumper, NaN without leader), dv_mps (leader minus
 follower), leader (its id; ``tls:<signal id>`` where a red or stoppable yellow signal's
-stop line was the standing leader, :mod:`atd3_sumo.sumo.control.right_of_way`), accel_cmd_mps2
-(the actor's command, NaN when SUMO drives), accel_applied_mps2 (after the fail-safes),
-beta_1..beta_T (attention, oldest first: the actor's weights on its encoded
-observations, not the action's measured sensitivity to them; how far they agree is
-what ``atd3-sumo attention`` reports, :mod:`atd3_sumo.evaluation.attention_faithfulness`),
-attention_entropy (nats), in_zone, in_ad,
-glancing, control ('learned' or 'sumo'), reason ('' or the fail-safe intervention /
-hand-over reason: :data:`INTERVENTION_REASONS`, :data:`HANDOVER_REASONS`).
+stop line was the standing leader, :mod:`atd3_sumo.sumo.control.right_of_way`),
+accel_cmd_mps2 (the actor's command, NaN when SUMO drives and under ``gap_floor``),
+accel_applied_mps2 (after the fail-safes), beta_1..beta_T (attention, oldest first: the
+actor's weights on its encoded observations, not the action's measured sensitivity to
+them; how far they agree is what ``atd3-sumo attention`` reports,
+:mod:`atd3_sumo.evaluation.attention_faithfulness`), attention_entropy (nats), in_zone,
+in_ad, glancing, control (who drove the step: 'learned', the actor within the fail-safes;
+'failsafe', the fail-safes alone, reason ``gap_floor``; 'sumo'), reason ('' or the
+fail-safe intervention / hand-over reason: :data:`INTERVENTION_REASONS`,
+:data:`HANDOVER_REASONS`).
 """
 
 from __future__ import annotations
