@@ -25,7 +25,7 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, figsize=(6.4, 4.8), layout=Non
 
 def save_png(fig, path: Path, dpi: int = 120) -> Path:
     """Write the figure as a PNG, whole or not at all (a temporary file renamed)."""
-    return write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
+    return write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
 
 
 def plot_speed_traces(path: Path, time_s: np.ndarray, observed_mps: np.ndarray,

@@ -36,16 +36,17 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, umask):
     seen = []
 
     def half_then_fail(tmp):
-        seen.append(tmp)
         tmp.write_bytes(b"half")
+        seen.append((tmp, list(tmp_path.glob("*.pt"))))
         raise OSError("disk full")
 
     with pytest.raises(OSError, match="disk full"):
         write_atomically(path, half_then_fail)
     assert path.read_bytes() == b"kept" and os.listdir(tmp_path) == ["policy.pt"]
-    # the writer saw a hidden sibling of the same suffix (matplotlib reads the format so)
-    assert seen[0].parent == tmp_path and seen[0].name.startswith(".policy.pt.")
-    assert seen[0].suffix == ".pt"
+    # the writer saw a hidden sibling that no glob for the file's suffix finds
+    tmp, globbed = seen[0]
+    assert tmp.parent == tmp_path and tmp.name.startswith(".policy.pt.")
+    assert tmp.suffix == ".tmp" and globbed == [path]
 
 
 def test_policy_files_and_figures_are_readable_as_their_folder(tmp_path, umask):
@@ -66,7 +67,9 @@ def test_policy_files_and_figures_are_readable_as_their_folder(tmp_path, umask):
     ax.plot([0, 1])
     png = save_png(fig, tmp_path / "f.png")
     assert _mode(png) == 0o666 & ~umask and png.read_bytes()[:4] == b"\x89PNG"
-    assert sorted(os.listdir(tmp_path)) == ["f.png", "p.pt"]
+    # a PNG whatever the name says
+    assert save_png(fig, tmp_path / "diagram").read_bytes()[:4] == b"\x89PNG"
+    assert sorted(os.listdir(tmp_path)) == ["diagram", "f.png", "p.pt"]
 
 
 def test_a_staging_folder_is_new_hidden_and_of_the_umasks_mode(tmp_path, umask):

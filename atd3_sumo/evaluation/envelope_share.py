@@ -1,9 +1,11 @@
 """Share of a run's learned decisions that lie inside the policy's training envelope.
 
 A decision is a trace row the learned driver controlled (``control == "learned"``) or one
-the controller handed to SUMO because it was outside the envelope (``reason ==
-"out_of_envelope"``), so the share means the same whether the controller hands those steps
-over or keeps them. ``benchmarks/envelope_share.py`` prints it for a run folder.
+the controller took from it for the envelope: handed to SUMO outside the box (``reason ==
+"out_of_envelope"``) or with its members in disagreement (``"uncertain"``), or braked by
+the fail-safes alone where SUMO could not have kept its collision gap (``"gap_floor"``).
+So the share means the same whether the controller hands those steps over or keeps them,
+under every envelope rule. ``benchmarks/envelope_share.py`` prints it for a run folder.
 """
 
 from __future__ import annotations
@@ -16,13 +18,13 @@ import pandas as pd
 from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.observation import FEATURES
 
-OUT_OF_ENVELOPE = "out_of_envelope"
-"""The controller's hand-over reason for a decision outside the envelope."""
+ENVELOPE_REASONS = ("out_of_envelope", "uncertain", "gap_floor")
+"""The controller's reasons for taking a decision from the actor for the envelope."""
 
 
 def learned_decisions(trace: pd.DataFrame) -> pd.DataFrame:
     """The rows where a learned driver decided, or would have but for the envelope."""
-    return trace[(trace["control"] == "learned") | (trace["reason"] == OUT_OF_ENVELOPE)]
+    return trace[(trace["control"] == "learned") | trace["reason"].isin(ENVELOPE_REASONS)]
 
 
 def envelope_share(trace: pd.DataFrame, envelope: TrainingEnvelope) -> dict:

@@ -340,16 +340,17 @@ def test_an_uncertain_driver_cut_in_on_is_braked_by_the_collision_floor(nets, tm
         floor.sum()
     held = behind[floor]
     assert (held["control"] == "failsafe").all() and held["accel_cmd_mps2"].isna().all()
-    # not learned control: the actor commanded nothing
+    # not learned control: the actor commanded nothing, and braked nothing hard
     assert summary["learned_control_steps"] == (trace["control"] == "learned").sum() == 0
+    assert summary["emergency_braking"]["learned_braking_beyond_decel_vehicle_steps"] == 0
     assert held["accel_applied_mps2"].min() < -4.5
     assert held["accel_applied_mps2"].min() >= -FailSafeConfig().emergency_decel_mps2 - 1e-9
-    # exactly where braking at decel would not keep SUMO's gap (+ the fail-safe's margin)
-    # from the car ahead (its decel 4.5 m/s²); SUMO's, as uncertain, everywhere else
+    # exactly where braking at decel would not keep SUMO's gap from the car ahead (its decel
+    # 4.5 m/s²); SUMO's, as uncertain, everywhere else, also as SUMO stops it at the gap
     speed = behind["speed_mps"].to_numpy()
     kept = keeps_gap_at_decel(behind["gap_m"].to_numpy(), speed,
-                              speed + behind["dv_mps"].to_numpy(), 0.1, 4.5, 4.5,
-                              2.5 + FailSafeConfig().collision_margin_m, ballistic)
+                              speed + behind["dv_mps"].to_numpy(), 0.1, 4.5, 4.5, 2.5,
+                              ballistic)
     np.testing.assert_array_equal(floor.to_numpy(), ~kept)
     assert set(behind.loc[~floor, "reason"]) == {"uncertain"}
     assert (behind["gap_m"] >= 2.5).all() and (behind["speed_mps"] < 1).any()

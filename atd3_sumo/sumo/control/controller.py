@@ -260,6 +260,7 @@ class LearnedDriverController:
             "last_leader": np.full(capacity, "", dtype=object),
             "stopping_for": np.full(capacity, "", dtype=object),
             "learned_mode": np.zeros(capacity, bool),
+            "floor_mode": np.zeros(capacity, bool),  # the fail-safes alone (gap_floor)
             "own_speed_mode": np.full(capacity, SUMO_SPEED_MODE, np.int64),
             "glance_left": np.zeros(capacity, np.int64),
             "last_lane": np.full(capacity, -1, np.int64),
@@ -299,7 +300,7 @@ class LearnedDriverController:
         self.accel_mps2[s] = v.getAccel(vehicle)
         self.max_speed_mps[s] = v.getMaxSpeed(vehicle)
         self.own_speed_mode[s] = v.getSpeedMode(vehicle)
-        self.learned_mode[s] = False
+        self.learned_mode[s] = self.floor_mode[s] = False
         self.yielding[s] = False
         self.glance_left[s] = 0
         self.last_lane[s] = -1
@@ -410,6 +411,7 @@ class LearnedDriverController:
         ready, reason = self._readiness(obs)
         decision = self._decide(obs, ready, reason)
         self._command(obs, decision["ready"], decision["applied"])
+        self.floor_mode[obs["slots"]] = decision["held"]
         return self._record(time_s, obs, decision, reason)
 
     def _observe(self) -> dict:
@@ -574,7 +576,8 @@ class LearnedDriverController:
             nxt = v.getNextTLS(vid)
             first = nxt[0] if nxt else None
             if self.signals.update(vid, first, reach[i], state_of):
-                who = "learned" if self.learned_mode[slots[i]] else "sumo"
+                who = ("failsafe" if self.floor_mode[slots[i]] else "learned") \
+                    if self.learned_mode[slots[i]] else "sumo"
                 self.red_entries.append((vid, *self.signals.on_red[-1][1:], self._time_s,
                                          who))
             if first is not None:
@@ -665,7 +668,7 @@ class LearnedDriverController:
         states = self.window[obs["slots"][k]]
         envelope = self.policy.envelope if self.rule != "spread" else None
         handover = self.config.envelope == "handover"
-        unsure = np.array([], int)  # envelope hand-overs
+        unsure = np.array([], int)  # hand-overs for what the actor does not know
         if envelope is not None and len(k):
             inside = envelope.contains(states[:, -1])
             in_envelope[k] = inside
@@ -689,6 +692,7 @@ class LearnedDriverController:
                 attention = out.attention
                 valid &= np.isfinite(attention).all(axis=1)
             reason[k[~valid]] = "invalid_action"
+            unsure = np.concatenate([unsure, k[~valid]])
             k, accel, attention = k[valid], out.accel_mps2[valid], attention[valid]
         floor = self._gap_floor(obs, unsure)
         if len(floor):  # the fail-safes' bounds alone: a command no bound undercuts
@@ -725,8 +729,8 @@ class LearnedDriverController:
                 "beta": beta, "in_envelope": in_envelope}
 
     def _gap_floor(self, obs: dict, rows: np.ndarray) -> np.ndarray:
-        """The envelope hand-overs ``rows`` that SUMO's model, braking at its vType's decel,
-        could not keep at SUMO's collision gap (plus the fail-safe's margin) from its
+        """The hand-overs ``rows`` (out of the envelope, uncertain, invalid) that SUMO's
+        model, braking at its vType's decel, could not keep at SUMO's collision gap from its
         leader: the collision-gap floor brakes them instead, up to emergencyDecel."""
         slots = obs["slots"][rows]
         ruled = self.collision_gap_m[slots] > 0
@@ -736,9 +740,7 @@ class LearnedDriverController:
         rule_gap, decel, leader_decel = self._collision_rule(obs["leader"][rows], slots)
         kept = keeps_gap_at_decel(obs["gap_m"][rows], obs["speed_mps"][rows],
                                   obs["leader_speed_mps"][rows], self._interval_s,
-                                  leader_decel, decel,
-                                  rule_gap + self.config.failsafe.collision_margin_m,
-                                  self.ballistic)
+                                  leader_decel, decel, rule_gap, self.ballistic)
         return rows[(rule_gap > 0) & ~kept]
 
     def _collision_rule(self, leaders, slots) -> tuple:
@@ -786,7 +788,7 @@ class LearnedDriverController:
                  if self.glances.segments
                  else np.zeros(n, bool))
         with np.errstate(invalid="ignore"):
-            hard = ready & (applied < -self.decel_mps2[obs["slots"]])
+            hard = ready & ~decision["held"] & (applied < -self.decel_mps2[obs["slots"]])
         return {
             "vehicle": obs["ids"], "time_s": np.full(n, round(time_s, 6)),
             "edge": obs["edge"], "lane": obs["lane"],
