@@ -90,17 +90,17 @@ def test_shipped_policy_carries_the_envelope_of_its_training_drivers():
     np.testing.assert_allclose(env.minimum, obs.min(axis=0), rtol=1e-6)
 
 
-def test_the_envelope_share_counts_every_decision_the_envelope_took_from_the_actor():
-    """Learned rows and the rows taken for the envelope (outside the box, uncertain, braked
-    by the floor) are decisions; SUMO's warm-up and junction rows are not."""
+def test_the_envelope_share_counts_every_decision_handed_over_for_the_envelope():
+    """Learned rows and the rows handed to SUMO for the envelope (outside the box, or
+    uncertain) are decisions; SUMO's warm-up and junction rows are not."""
     import pandas as pd
 
     from atd3_sumo.evaluation.envelope_share import envelope_share
 
     env = TrainingEnvelope.fit(np.repeat(np.linspace(0.0, 10.0, 1001)[:, None], 3, axis=1))
     trace = pd.DataFrame({
-        "control": ["learned", "sumo", "sumo", "failsafe", "sumo", "sumo"],
-        "reason": ["", "out_of_envelope", "uncertain", "gap_floor", "warmup", "junction_foe"],
+        "control": ["learned", "sumo", "sumo", "learned", "sumo", "sumo"],
+        "reason": ["", "out_of_envelope", "uncertain", "speed_limit", "warmup", "junction_foe"],
         "speed_mps": [5.0, 12.0, 5.0, 5.0, 5.0, 5.0], "dv_mps": [1.0] * 6,
         "gap_m": [5.0, 5.0, 5.0, 5.0, 50.0, 50.0]})
     share = envelope_share(trace, env)

@@ -1,10 +1,9 @@
 """Share of a run's learned decisions that lie inside the policy's training envelope.
 
 A decision is a trace row the learned driver controlled (``control == "learned"``) or one
-the controller took from it for the envelope: handed to SUMO outside the box (``reason ==
-"out_of_envelope"``) or with its members in disagreement (``"uncertain"``), or braked by
-the fail-safes alone where SUMO could not have kept its collision gap (``"gap_floor"``).
-So the share means the same whether the controller hands those steps over or keeps them,
+the controller handed to SUMO for the envelope: outside the box (``reason ==
+"out_of_envelope"``) or with an ensemble's members in disagreement (``"uncertain"``). So
+the share means the same whether the controller hands those steps over or keeps them,
 under every envelope rule. ``benchmarks/envelope_share.py`` prints it for a run folder.
 """
 
@@ -18,8 +17,8 @@ import pandas as pd
 from atd3_sumo.envelope import TrainingEnvelope
 from atd3_sumo.observation import FEATURES
 
-ENVELOPE_REASONS = ("out_of_envelope", "uncertain", "gap_floor")
-"""The controller's reasons for taking a decision from the actor for the envelope."""
+ENVELOPE_REASONS = ("out_of_envelope", "uncertain")
+"""The controller's hand-over reasons for a decision outside the envelope."""
 
 
 def learned_decisions(trace: pd.DataFrame) -> pd.DataFrame:

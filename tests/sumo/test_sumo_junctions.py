@@ -299,64 +299,6 @@ def test_learned_drivers_keep_sumos_collision_rule_at_a_queue_tail(nets, tmp_pat
 
 
 @pytest.mark.sumo
-@pytest.mark.parametrize("ballistic", [False, True])
-def test_an_uncertain_driver_cut_in_on_is_braked_by_the_collision_floor(nets, tmp_path,
-                                                                        policy, ballistic):
-    """A learned driver that the envelope hands to SUMO at every step (a spread threshold no
-    decision meets), at 10 m/s, when a car is put 12 m ahead of it, nearly standing: SUMO's
-    rule (Krauss: minGap, 2.5 m) cannot be kept braking at decel (10²/(2·4.5) = 11.1 m
-    beyond 9.5 m of room), so the controller keeps it, and the fail-safes' bounds alone
-    brake it (control 'failsafe', reason gap_floor, no learned command, up to its
-    emergencyDecel) wherever, by the trace's own numbers, braking at decel would not keep
-    that gap; then SUMO's again."""
-    from dataclasses import replace
-
-    from atd3_sumo.envelope import SpreadThreshold
-    from atd3_sumo.sumo.control.failsafe import keeps_gap_at_decel
-
-    unsure = replace(policy, spread_threshold=SpreadThreshold(1e-9, 50.0, 1))
-    steady = ('accel="2.6" decel="4.5" emergencyDecel="9" sigma="0" speedDev="0" '
-              'length="5" minGap="2.5" maxSpeed="10"')
-    routes = (f'<routes><vType id="car" {steady}/><vType id="learned" {steady}/>'
-              '<vType id="slow" accel="0.3" decel="4.5" sigma="0" length="5" minGap="2.5"/>'
-              '<route id="r" edges="m_e"/>'
-              '<vehicle id="ahead" type="car" route="r" depart="0" departPos="60" '
-              'departSpeed="10"/>'
-              '<vehicle id="follower" type="learned" route="r" depart="0" departPos="0" '
-              'departSpeed="10"/>'
-              # the follower's front is at 100 m at t = 10 s: this car's back 12 m beyond
-              '<vehicle id="cut_in" type="slow" route="r" depart="10" departPos="117" '
-              'departSpeed="0" insertionChecks="none"/></routes>')
-    cfg = _config(nets, f"cut_in_{int(ballistic)}", routes, net="merge", end_s=30,
-                  ballistic=ballistic, collision='<time-to-teleport value="-1"/>')
-    out = tmp_path / "c"
-    summary = run_sumocfg(cfg, unsure, out, RunConfig(seed=1, progress=False),
-                          vtypes=("learned",))
-    trace = pd.read_parquet(out / "traces.parquet")
-    assert summary["collisions"] == 0 and set(trace["vehicle"]) == {"follower"}
-    behind = trace[trace["leader"] == "cut_in"]
-    floor = behind["reason"] == "gap_floor"
-    assert floor.sum() >= 2 and summary["interventions_vehicle_steps"]["gap_floor"] == \
-        floor.sum()
-    held = behind[floor]
-    assert (held["control"] == "failsafe").all() and held["accel_cmd_mps2"].isna().all()
-    # not learned control: the actor commanded nothing, and braked nothing hard
-    assert summary["learned_control_steps"] == (trace["control"] == "learned").sum() == 0
-    assert summary["emergency_braking"]["learned_braking_beyond_decel_vehicle_steps"] == 0
-    assert held["accel_applied_mps2"].min() < -4.5
-    assert held["accel_applied_mps2"].min() >= -FailSafeConfig().emergency_decel_mps2 - 1e-9
-    # exactly where braking at decel would not keep SUMO's gap from the car ahead (its decel
-    # 4.5 m/s²); SUMO's, as uncertain, everywhere else, also as SUMO stops it at the gap
-    speed = behind["speed_mps"].to_numpy()
-    kept = keeps_gap_at_decel(behind["gap_m"].to_numpy(), speed,
-                              speed + behind["dv_mps"].to_numpy(), 0.1, 4.5, 4.5, 2.5,
-                              ballistic)
-    np.testing.assert_array_equal(floor.to_numpy(), ~kept)
-    assert set(behind.loc[~floor, "reason"]) == {"uncertain"}
-    assert (behind["gap_m"] >= 2.5).all() and (behind["speed_mps"] < 1).any()
-
-
-@pytest.mark.sumo
 def test_minor_road_drivers_yield_to_the_major_road(nets, tmp_path):
     routes = _learned_routes(
         _flow("major", "car", "w_c c_e", 1200, 300)

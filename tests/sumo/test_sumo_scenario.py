@@ -15,7 +15,6 @@ from atd3_sumo.sumo.control.distraction import GlanceProcess
 from atd3_sumo.sumo.control.failsafe import (
     FailSafeConfig,
     apply_failsafes,
-    keeps_gap_at_decel,
     safe_speed_mps,
     stopping_distance_m,
 )
@@ -199,24 +198,6 @@ def test_stopping_distances_by_hand():
     assert stopping_distance_m(1.0, 2.5, 0.1, ballistic=False) == pytest.approx(0.15)
     assert stopping_distance_m(1.0, 2.5, 0.1, ballistic=True) == pytest.approx(0.2)
     assert stopping_distance_m(0.0, 7.5, 0.1, ballistic=False) == 0.0
-
-
-def test_keeping_the_gap_at_decel_by_hand():
-    """10 m/s behind a standing car, braking at 4.5 m/s² from now: ballistic, it covers
-    10²/(2·4.5) = 11.11 m, so SUMO's gap of 2.5 m is kept from a gap of 13.61 m on; Euler,
-    the exact sum 0.1·(9.55 + 9.10 + ... + 0.10) = 10.615 m: kept from 13.115 m. Behind a
-    leader at 8 m/s braking at 3 m/s² (ballistic: 8²/6 = 10.67 m), the follower braking at
-    4.5 keeps it from 2.5 + 11.11 - 10.67 = 2.94 m; with the two decelerations swapped
-    (100/6 - 64/9 = 9.56 m) only from 12.06 m. At a standstill any gap at the rule is kept."""
-    def kept(gaps, leader_mps, leader_decel, decel, ballistic):
-        return [bool(keeps_gap_at_decel(g, 10.0, leader_mps, 0.1, leader_decel, decel, 2.5,
-                                        ballistic)) for g in gaps]
-
-    assert kept((13.60, 13.62), 0.0, 4.5, 4.5, True) == [False, True]
-    assert kept((13.10, 13.13), 0.0, 4.5, 4.5, False) == [False, True]
-    assert kept((2.93, 2.95, 12.0), 8.0, 3.0, 4.5, True) == [False, True, True]
-    assert kept((2.95, 12.05, 12.07), 8.0, 4.5, 3.0, True) == [False, False, True]
-    assert keeps_gap_at_decel(2.5, 0.0, 0.0, 0.1, 4.5, 4.5, 2.5, False)
 
 
 @pytest.mark.parametrize("ballistic", [False, True])

@@ -47,12 +47,6 @@ Life cycle (the reason is written to the trace):
   threshold (:class:`atd3_sumo.envelope.SpreadThreshold`); which of the two tests applies
   is ``ControllerConfig.envelope_rule``; SUMO drives for this step (``envelope='allow'``
   keeps learned control and only counts it);
-- ``gap_floor``: an envelope hand-over (``out_of_envelope``, ``uncertain``) that SUMO's
-  model, braking at its vType's decel, could not keep at SUMO's collision gap (a cut-in, a
-  leader braking harder than assumed): SUMO's models do not always brake beyond decel
-  (RESCO ingolstadt21 had a collision so), so the controller keeps it and the fail-safes'
-  bounds alone brake it, up to emergencyDecel, with no learned command (the trace's control
-  'failsafe': not learned control); SUMO drives again once braking at decel keeps the gap;
 - ``invalid_action``: the actor returned NaN or inf; SUMO drives for this step;
 - ``too_close``: under the ballistic update, nearer SUMO's collision gap than any commanded
   speed can keep (:func:`~atd3_sumo.sumo.control.failsafe.can_keep_gap`: a vehicle SUMO
@@ -98,12 +92,7 @@ from atd3_sumo.observation import N_FEATURES, make_observation
 from atd3_sumo.policy_file import Policy, PolicyOutput
 from atd3_sumo.sumo.control.collision_rule import CollisionRule
 from atd3_sumo.sumo.control.distraction import GlanceProcess
-from atd3_sumo.sumo.control.failsafe import (
-    FailSafeConfig,
-    apply_failsafes,
-    can_keep_gap,
-    keeps_gap_at_decel,
-)
+from atd3_sumo.sumo.control.failsafe import FailSafeConfig, apply_failsafes, can_keep_gap
 from atd3_sumo.sumo.control.right_of_way import (
     STOP_LINE_PREFIX,
     SignalEntries,
@@ -260,7 +249,6 @@ class LearnedDriverController:
             "last_leader": np.full(capacity, "", dtype=object),
             "stopping_for": np.full(capacity, "", dtype=object),
             "learned_mode": np.zeros(capacity, bool),
-            "floor_mode": np.zeros(capacity, bool),  # the fail-safes alone (gap_floor)
             "own_speed_mode": np.full(capacity, SUMO_SPEED_MODE, np.int64),
             "glance_left": np.zeros(capacity, np.int64),
             "last_lane": np.full(capacity, -1, np.int64),
@@ -300,7 +288,7 @@ class LearnedDriverController:
         self.accel_mps2[s] = v.getAccel(vehicle)
         self.max_speed_mps[s] = v.getMaxSpeed(vehicle)
         self.own_speed_mode[s] = v.getSpeedMode(vehicle)
-        self.learned_mode[s] = self.floor_mode[s] = False
+        self.learned_mode[s] = False
         self.yielding[s] = False
         self.glance_left[s] = 0
         self.last_lane[s] = -1
@@ -411,7 +399,6 @@ class LearnedDriverController:
         ready, reason = self._readiness(obs)
         decision = self._decide(obs, ready, reason)
         self._command(obs, decision["ready"], decision["applied"])
-        self.floor_mode[obs["slots"]] = decision["held"]
         return self._record(time_s, obs, decision, reason)
 
     def _observe(self) -> dict:
@@ -576,8 +563,7 @@ class LearnedDriverController:
             nxt = v.getNextTLS(vid)
             first = nxt[0] if nxt else None
             if self.signals.update(vid, first, reach[i], state_of):
-                who = ("failsafe" if self.floor_mode[slots[i]] else "learned") \
-                    if self.learned_mode[slots[i]] else "sumo"
+                who = "learned" if self.learned_mode[slots[i]] else "sumo"
                 self.red_entries.append((vid, *self.signals.on_red[-1][1:], self._time_s,
                                          who))
             if first is not None:
@@ -668,14 +654,12 @@ class LearnedDriverController:
         states = self.window[obs["slots"][k]]
         envelope = self.policy.envelope if self.rule != "spread" else None
         handover = self.config.envelope == "handover"
-        unsure = np.array([], int)  # hand-overs for what the actor does not know
         if envelope is not None and len(k):
             inside = envelope.contains(states[:, -1])
             in_envelope[k] = inside
             if handover:
                 reason[k[~inside]] = "out_of_envelope"
-                unsure, k, states = k[~inside], k[inside], states[inside]
-        accel, attention = np.zeros(0), np.zeros((0, self.T))
+                k, states = k[inside], states[inside]
         if len(k):
             out = self.policy.act(states, self.driver_z[obs["slots"][k]]
                                   if self.policy.driver_dim else None)
@@ -684,22 +668,12 @@ class LearnedDriverController:
                 in_envelope[k] = np.where(in_envelope[k] == 0, 0, sure)
                 if handover:
                     reason[k[~sure]] = "uncertain"
-                    unsure = np.concatenate([unsure, k[~sure]])
                     k, out = k[sure], _rows(out, sure)
             valid = np.isfinite(out.accel_mps2)
-            attention = np.full((len(k), self.T), np.nan)
             if out.attention is not None:
-                attention = out.attention
-                valid &= np.isfinite(attention).all(axis=1)
+                valid &= np.isfinite(out.attention).all(axis=1)
             reason[k[~valid]] = "invalid_action"
-            unsure = np.concatenate([unsure, k[~valid]])
-            k, accel, attention = k[valid], out.accel_mps2[valid], attention[valid]
-        floor = self._gap_floor(obs, unsure)
-        if len(floor):  # the fail-safes' bounds alone: a command no bound undercuts
-            k = np.concatenate([k, floor])
-            accel = np.concatenate([accel, self.accel_mps2[obs["slots"][floor]]])
-            attention = np.concatenate([attention, np.full((len(floor), self.T), np.nan)])
-        if len(k):
+            k, accel = k[valid], out.accel_mps2[valid]
             slots = obs["slots"][k]
             # no rule where contact is the rule (the shipped scenarios): nothing to read
             collision = self._collision_rule(obs["leader"][k], slots) \
@@ -710,8 +684,9 @@ class LearnedDriverController:
                     obs["gap_m"][k], obs["speed_mps"][k], obs["leader_speed_mps"][k],
                     self._interval_s, leader_decel, rule_gap, ballistic=True)
                 reason[k[~keep]] = "too_close"
-                k, accel, attention, slots = k[keep], accel[keep], attention[keep], slots[keep]
+                k, accel, slots = k[keep], accel[keep], slots[keep]
                 collision = tuple(x[keep] for x in collision)
+                valid[np.flatnonzero(valid)[~keep]] = False
             a, why = apply_failsafes(accel, obs["speed_mps"][k], obs["gap_m"][k],
                                      obs["leader_speed_mps"][k],
                                      np.minimum(obs["lane_limit_mps"][k],
@@ -720,28 +695,13 @@ class LearnedDriverController:
                                      self.config.failsafe,
                                      self.emergency_decel_mps2[slots], self.accel_mps2[slots],
                                      collision, self.ballistic)
-            commanded[k], applied[k], reason[k], beta[k] = accel, a, why, attention
-            floor = k[np.isin(k, floor)]  # those the ballistic test left ours
-            commanded[floor], reason[floor] = np.nan, "gap_floor"
-        ready, held = np.zeros(n, bool), np.zeros(n, bool)
-        ready[k], held[floor] = True, True
-        return {"ready": ready, "held": held, "commanded": commanded, "applied": applied,
-                "beta": beta, "in_envelope": in_envelope}
-
-    def _gap_floor(self, obs: dict, rows: np.ndarray) -> np.ndarray:
-        """The hand-overs ``rows`` (out of the envelope, uncertain, invalid) that SUMO's
-        model, braking at its vType's decel, could not keep at SUMO's collision gap from its
-        leader: the collision-gap floor brakes them instead, up to emergencyDecel."""
-        slots = obs["slots"][rows]
-        ruled = self.collision_gap_m[slots] > 0
-        rows, slots = rows[ruled], slots[ruled]
-        if not len(rows):
-            return rows
-        rule_gap, decel, leader_decel = self._collision_rule(obs["leader"][rows], slots)
-        kept = keeps_gap_at_decel(obs["gap_m"][rows], obs["speed_mps"][rows],
-                                  obs["leader_speed_mps"][rows], self._interval_s,
-                                  leader_decel, decel, rule_gap, self.ballistic)
-        return rows[(rule_gap > 0) & ~kept]
+            commanded[k], applied[k], reason[k] = accel, a, why
+            if out.attention is not None:
+                beta[k] = out.attention[valid]
+        ready = np.zeros(n, bool)
+        ready[k] = True
+        return {"ready": ready, "commanded": commanded, "applied": applied, "beta": beta,
+                "in_envelope": in_envelope}
 
     def _collision_rule(self, leaders, slots) -> tuple:
         """(collision gap, decel, leader's apparent decel) of SUMO's rule towards each
@@ -788,7 +748,7 @@ class LearnedDriverController:
                  if self.glances.segments
                  else np.zeros(n, bool))
         with np.errstate(invalid="ignore"):
-            hard = ready & ~decision["held"] & (applied < -self.decel_mps2[obs["slots"]])
+            hard = ready & (applied < -self.decel_mps2[obs["slots"]])
         return {
             "vehicle": obs["ids"], "time_s": np.full(n, round(time_s, 6)),
             "edge": obs["edge"], "lane": obs["lane"],
@@ -796,8 +756,7 @@ class LearnedDriverController:
             "speed_mps": obs["speed_mps"], "gap_m": obs["gap_m"], "dv_mps": obs["dv_mps"],
             "leader": obs["leader"], "in_zone": in_zone(self.scenario.zones, obs["chainage_m"]),
             "in_ad": in_ad,
-            "glancing": obs["glancing"],
-            "control": np.select([decision["held"], ready], ["failsafe", "learned"], "sumo"),
+            "glancing": obs["glancing"], "control": np.where(ready, "learned", "sumo"),
             "accel_cmd_mps2": decision["commanded"], "accel_applied_mps2": applied,
             "beta": decision["beta"],
             # NaN for drivers SUMO drove (β is NaN there)

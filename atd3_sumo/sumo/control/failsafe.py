@@ -110,20 +110,6 @@ def can_keep_gap(gap_m, speed_mps, leader_speed_mps, dt_s: float, leader_decel_m
     return room >= np.asarray(speed_mps) * dt_s / 2
 
 
-def keeps_gap_at_decel(gap_m, speed_mps, leader_speed_mps, dt_s: float, leader_decel_mps2,
-                       decel_mps2, stop_gap_m, ballistic: bool) -> np.ndarray:
-    """Whether braking at ``decel_mps2`` from this step on stops the follower at least
-    ``stop_gap_m`` behind a leader that brakes at its decel (all per follower, m, m/s,
-    m/s²): the follower's :func:`stopping_distance_m` from its speed now (under either
-    update that is this step's travel plus the distance from the next speed on) within the
-    gap beyond ``stop_gap_m`` plus the leader's. Where it is not, a vehicle handed to SUMO
-    relies on its model braking harder than its vType's decel, which SUMO's models do not
-    always do; a vehicle SUMO stops exactly at ``stop_gap_m`` braking at decel is kept."""
-    covered = stopping_distance_m(speed_mps, decel_mps2, dt_s, ballistic)
-    room = _room_m(gap_m, leader_speed_mps, dt_s, leader_decel_mps2, stop_gap_m, ballistic)
-    return covered <= room + 1e-9
-
-
 def apply_failsafes(accel_mps2, speed_mps, gap_m, leader_speed_mps, lane_limit_mps,
                     zone_limit_mps, dt_s: float, cfg: FailSafeConfig,
                     emergency_decel_mps2=None, max_accel_mps2=None, collision=None,

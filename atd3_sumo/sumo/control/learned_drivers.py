@@ -355,9 +355,7 @@ def envelope_summary(policy: Policy, mode: str, rule: str, tally: RunTally) -> d
     """What was in force about the training envelope, and how many learned decisions fell
     inside it. ``decisions_tested`` are the decisions of warmed-up drivers with a leader;
     under 'handover' the ones outside were driven by SUMO (reason out_of_envelope for the
-    box, uncertain for the spread), or by the fail-safes alone where SUMO's model could not
-    have kept its collision gap (gap_floor), under 'allow' the learned driver kept them.
-    ``rule``:
+    box, uncertain for the spread), under 'allow' the learned driver kept them. ``rule``:
     the test in force, 'box', 'spread' or 'both'."""
     env = policy.envelope
     if env is None and rule == "box":

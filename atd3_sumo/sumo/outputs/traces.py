@@ -11,16 +11,14 @@ Columns (SI units in the names):
 vehicle, time_s, edge, lane, position_m (on the lane), chainage_m (along the main line,
 NaN off it), speed_mps, gap_m (bumper to bumper, NaN without leader), dv_mps (leader minus
 follower), leader (its id; ``tls:<signal id>`` where a red or stoppable yellow signal's
-stop line was the standing leader, :mod:`atd3_sumo.sumo.control.right_of_way`),
-accel_cmd_mps2 (the actor's command, NaN when SUMO drives and under ``gap_floor``),
-accel_applied_mps2 (after the fail-safes), beta_1..beta_T (attention, oldest first: the
-actor's weights on its encoded observations, not the action's measured sensitivity to
-them; how far they agree is what ``atd3-sumo attention`` reports,
-:mod:`atd3_sumo.evaluation.attention_faithfulness`), attention_entropy (nats), in_zone,
-in_ad, glancing, control (who drove the step: 'learned', the actor within the fail-safes;
-'failsafe', the fail-safes alone, reason ``gap_floor``; 'sumo'), reason ('' or the
-fail-safe intervention / hand-over reason: :data:`INTERVENTION_REASONS`,
-:data:`HANDOVER_REASONS`).
+stop line was the standing leader, :mod:`atd3_sumo.sumo.control.right_of_way`), accel_cmd_mps2
+(the actor's command, NaN when SUMO drives), accel_applied_mps2 (after the fail-safes),
+beta_1..beta_T (attention, oldest first: the actor's weights on its encoded
+observations, not the action's measured sensitivity to them; how far they agree is
+what ``atd3-sumo attention`` reports, :mod:`atd3_sumo.evaluation.attention_faithfulness`),
+attention_entropy (nats), in_zone, in_ad,
+glancing, control ('learned' or 'sumo'), reason ('' or the fail-safe intervention /
+hand-over reason: :data:`INTERVENTION_REASONS`, :data:`HANDOVER_REASONS`).
 """
 
 from __future__ import annotations
@@ -39,11 +37,9 @@ HANDOVER_REASONS = ("warmup", "no_leader", "lane_end", "right_of_way", "junction
                     "out_of_envelope", "uncertain", "invalid_action", "too_close")
 """Reasons for which SUMO drives a learned vehicle for a step."""
 INTERVENTION_REASONS = ("vehicle_limit", "speed_limit", "zone_limit", "safe_speed",
-                        "collision_gap", "gap_floor")
+                        "collision_gap")
 """Reasons for which a fail-safe bounded a learned acceleration
-(atd3_sumo.sumo.control.failsafe), or ('gap_floor') braked a driver the envelope would
-have handed to SUMO, whose model could not keep SUMO's collision gap braking at decel
-(atd3_sumo.sumo.control.controller)."""
+(atd3_sumo.sumo.control.failsafe)."""
 _STRING_COLUMNS = {"vehicle", "edge", "lane", "leader", "control", "reason"}
 _BOOL_COLUMNS = {"in_zone", "in_ad", "glancing"}
 
