@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
 import signal
 import sys
 from collections.abc import Callable
@@ -96,6 +97,19 @@ def staging_dir(path: str | Path) -> Path:
     return _new_sibling(path, "partial-", "", lambda p: os.mkdir(p, 0o777))
 
 
+def replace_dir(new: Path, target: Path) -> None:
+    """Put the folder ``new`` (a :func:`staging_dir`) in the place of ``target``: the old
+    folder, if any, is renamed aside first and removed only once ``new`` stands in its
+    place, so a reader finds the old folder or the new one, whole."""
+    old = None
+    if target.exists():
+        old = _new_sibling(target, "old-", "", _unused)
+        target.rename(old)
+    new.rename(target)
+    if old is not None:
+        shutil.rmtree(old)
+
+
 def _new_sibling(path: Path, prefix: str, suffix: str, create: Callable[[Path], object]) -> Path:
     """``create`` the hidden sibling ``.NAME.<prefix><random><suffix>`` of ``path`` under a
     name nothing has yet (the OS applies the umask to the mode ``create`` asks for)."""
@@ -106,3 +120,9 @@ def _new_sibling(path: Path, prefix: str, suffix: str, create: Callable[[Path], 
             return sibling
         except FileExistsError:
             continue
+
+
+def _unused(path: Path) -> None:
+    """A name to rename to: FileExistsError where something has it."""
+    if path.exists() or path.is_symlink():
+        raise FileExistsError(path)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
 from collections import Counter, defaultdict
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from atd3_sumo.data.episodes import SPLITS, cut_episodes, split_by_driver
 from atd3_sumo.data.formats.discover import LOADERS, MANIFEST, SourceFile, discover
 from atd3_sumo.data.paths import default_cache_dir, default_source_dir
 from atd3_sumo.data.table import PAIR_COLUMNS, DataValidationError, IngestReport
-from atd3_sumo.interrupt import staging_dir
+from atd3_sumo.interrupt import replace_dir, staging_dir
 
 MANIFEST_FILE = "manifest.json"
 CACHE_FORMAT = 2
@@ -277,19 +276,12 @@ def _split_counts(splits: dict[str, EpisodeSet]) -> dict:
 
 def _write_atomically(out: Path, splits: dict[str, EpisodeSet], manifest: dict) -> None:
     """Write into a temporary sibling of ``out``, then swap it in with renames."""
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = staging_dir(out)
     try:
         for name, es in splits.items():
             es.save(tmp / f"{name}.npz")
         (tmp / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1))
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(out)
+        replace_dir(tmp, out)
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)

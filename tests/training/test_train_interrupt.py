@@ -19,7 +19,12 @@ import numpy as np
 import pytest
 
 from atd3_sumo.data.synthetic import synthetic_episodes
-from atd3_sumo.interrupt import staging_dir, write_atomically, write_text_atomically
+from atd3_sumo.interrupt import (
+    replace_dir,
+    staging_dir,
+    write_atomically,
+    write_text_atomically,
+)
 from atd3_sumo.policy_file import load_policy
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -145,3 +150,13 @@ def test_a_staging_folder_is_new_hidden_and_of_the_umasks_mode(tmp_path, umask):
     assert a != b and a.parent == b.parent == out.parent
     assert a.name.startswith(".demo.partial-") and not list(a.iterdir())
     assert _mode(a) == 0o777 & ~umask
+
+
+def test_a_staged_folder_replaces_the_old_one_whole(tmp_path):
+    out = tmp_path / "cache"
+    for version in ("first", "second"):  # no folder yet, then one to replace
+        new = staging_dir(out)
+        (new / "manifest.json").write_text(version)
+        replace_dir(new, out)
+        assert (out / "manifest.json").read_text() == version
+        assert os.listdir(tmp_path) == ["cache"] and os.listdir(out) == ["manifest.json"]

@@ -36,7 +36,7 @@ from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
-from atd3_sumo.interrupt import staging_dir
+from atd3_sumo.interrupt import replace_dir, staging_dir
 from atd3_sumo.policy_file import Policy
 from atd3_sumo.sumo.control.controller import ControllerConfig, LearnedDriverController
 from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
@@ -347,7 +347,7 @@ def _run(setup, scenario: Scenario, policy: Policy, out_dir, cfg: RunConfig,
         (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if cfg.time_space:  # time_space.png, where the scenario names a corridor
             write_run_time_space(staging, scenario)
-        _replace_dir(staging, out_dir)
+        replace_dir(staging, out_dir)
     finally:
         if staging.exists():
             shutil.rmtree(staging)
@@ -376,16 +376,6 @@ class StopSignals:
     def __exit__(self, *exc) -> None:
         for s, handler in self._previous.items():
             signal.signal(s, handler)
-
-
-def _replace_dir(new: Path, target: Path) -> None:
-    old = None
-    if target.exists():
-        old = target.with_name(f".{target.name}.old-{time.time_ns()}")
-        target.rename(old)
-    new.rename(target)
-    if old is not None:
-        shutil.rmtree(old)
 
 
 def _simulate(launch: Launch, scenario: Scenario, policy: Policy, staging: Path,
