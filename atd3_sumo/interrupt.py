@@ -67,9 +67,9 @@ def write_atomically(path: str | Path, write: Callable[[Path], object]) -> Path:
     """Write ``path`` whole or not at all: ``write(tmp)`` fills a new hidden sibling
     (``.NAME.XXXXXXXX.tmp``: no glob for NAME's suffix finds one a killed run left; a writer
     that reads the format from the name must be told it), which is then renamed over
-    ``path``; on failure it is removed and ``path`` is as it was. The
-    file gets the mode a plain ``open`` gives (0666 less the umask), so colleagues can read a
-    policy file on a shared disk as they can read its folder. Returns ``path``."""
+    ``path``; on failure it is removed and ``path`` is as it was. The file gets the mode a
+    plain ``open`` gives (0666 less the umask), so colleagues can read a policy file on a
+    shared disk as they can read its folder. Returns ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _new_sibling(path, "", ".tmp",

@@ -478,13 +478,12 @@ def plot_occupancy(occupancy: pd.DataFrame, path: Path) -> None:
 
 def write_report(out_dir: Path, layout, cfg, sites, runs: pd.DataFrame,
                  occupancy: pd.DataFrame, summary: pd.DataFrame, policy_name: str) -> None:
-    """Write every report file into ``out_dir``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    """Write every report file into ``out_dir`` (made if missing)."""
     write_text_atomically(out_dir / "placement.csv", runs.to_csv(index=False))
     write_text_atomically(out_dir / "occupancy.csv", occupancy.to_csv(index=False))
     write_text_atomically(out_dir / "summary.csv", summary.to_csv(index=False))
-    write_text_atomically(out_dir / "summary.md", markdown(layout, cfg, sites, runs, summary,
-                                                 policy_name))
+    write_text_atomically(out_dir / "summary.md",
+                          markdown(layout, cfg, sites, runs, summary, policy_name))
     if HEADLINE in summary:  # some run finished
         plot_placements(summary, cfg.thresholds, out_dir / "placement.png")
         plot_tradeoff(summary, out_dir / "tradeoff.png")
