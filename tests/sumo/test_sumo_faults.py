@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import io
 import json
 import os
 import signal
@@ -212,3 +213,35 @@ def test_same_seed_byte_identical_traces_in_two_processes(tmp_path, policy_path)
         digests.append({f: _digest(tmp_path / name / f)
                         for f in ("traces.parquet", "fcd.parquet", "ssm_conflicts.csv")})
     assert digests[0] == digests[1]
+
+
+class _SignalOnFirstRead(io.BytesIO):
+    """CSV bytes that send the process SIGTERM when pyarrow first reads them."""
+
+    sent = False
+
+    def read(self, *args):
+        if not self.sent:
+            self.sent = True
+            os.kill(os.getpid(), signal.SIGTERM)
+        return super().read(*args)
+
+
+def test_a_signal_during_a_csv_read_is_recorded_and_the_rows_are_kept():
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    from atd3_sumo.sumo.outputs.tables import read_csv
+
+    rows = b"a,b\n" + b"".join(b"%d,%d\n" % (i, 2 * i) for i in range(1000))
+    received = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
+    try:
+        with pytest.raises(pa.ArrowCancelled):  # what pyarrow alone does
+            pc.read_csv(_SignalOnFirstRead(rows))
+        assert received == [signal.SIGTERM]  # and it hands the signal on
+        table = read_csv(_SignalOnFirstRead(rows))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert received == [signal.SIGTERM] * 2
+    assert table.column("b").to_pylist() == [2 * i for i in range(1000)]

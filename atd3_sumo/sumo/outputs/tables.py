@@ -9,6 +9,24 @@ import io
 from pathlib import Path
 
 
+def read_csv(source, **options):
+    """``pyarrow.csv.read_csv``, read again when a signal cancelled it. pyarrow catches
+    SIGINT/SIGTERM during a read, cancels it and sends the signal on to the process's own
+    handler; a run's handler records a request to stop, and the rows are still wanted
+    (a handler that stops at once raises before the read is tried again)."""
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    while True:
+        try:
+            return pc.read_csv(source, **options)
+        except pa.ArrowCancelled as e:
+            if not getattr(e, "signum", None):
+                raise
+            if hasattr(source, "seek"):
+                source.seek(0)
+
+
 class StreamedTable:
     """One output table written block by block with a fixed schema: a Parquet file (one
     row group per block) or a CSV file (header once). The file exists, with its schema,
@@ -52,7 +70,7 @@ class StreamedTable:
 
         if self.csv:
             types = {f.name: f.type for f in self.schema}
-            return pc.read_csv(str(path), convert_options=pc.ConvertOptions(
+            return read_csv(str(path), convert_options=pc.ConvertOptions(
                 column_types=types, strings_can_be_null=True)).cast(self.schema)
         return pq.read_table(str(path))
 
@@ -130,7 +148,7 @@ class CsvToParquet:
                 self._header, chunk = chunk[:cut], chunk[cut:]
             if chunk.strip():
                 types = {f.name: f.type for f in self.table.schema}
-                self.table.write(self.transform(pc.read_csv(
+                self.table.write(self.transform(read_csv(
                     io.BytesIO(self._header + chunk),
                     parse_options=pc.ParseOptions(delimiter=self.delimiter),
                     convert_options=pc.ConvertOptions(column_types=types,
