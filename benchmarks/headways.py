@@ -7,7 +7,8 @@ against OpenACC's motorway drivers (every split: the site records 4), followers 
 
 Runs the scenario with the same seed, demand and duration, through the
 learned-driver API in a plain libsumo loop: with its learned vType driven by the policy
-(the shipped 20 %), and with every vehicle SUMO's IDM (share 0). With ``--population P`` (a
+(the shipped 20 %; SUMO's IDM drivers beside them are a source too, as what the same
+flow leaves any driver), and with every vehicle SUMO's IDM (share 0). With ``--population P`` (a
 driver-conditioned policy) two more runs: its learned vehicles each drawn from its training
 drivers (the population), and all of them its unknown driver (``--drivers mean``, the same
 network as one homogeneous driver). Every vehicle's time gap is sampled once a second where
@@ -112,8 +113,7 @@ def main(argv: list[str] | None = None) -> None:
                     help="scenario and recorded drivers (default: highway against NGSIM I-80)")
     ap.add_argument("--cache", type=Path, help="episode cache (default: data/cache)")
     ap.add_argument("--policy", type=Path, help="policy of the learned drivers (default: "
-                    "the one the scenario names, the NGSIM + OpenACC one for the motorway; "
-                    "else the shipped one)")
+                    "the one the scenario names, else the shipped default)")
     ap.add_argument("--population", type=Path, help="a driver-conditioned policy: adds its "
                     "population and its unknown driver as two more sources")
     ap.add_argument("--duration", type=float, default=900.0, help="simulated s (default 900)")
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
                     "(docs/figures/headways_motorway.png)")
     args = ap.parse_args(argv)
     site = SITES[args.site]
-    # the policy the scenario names (the motorway's covers its speeds), else the default
+    # the policy the scenario names, else the default
     args.policy = args.policy or load_scenario(site.sumocfg.parent).policy_path or SHIPPED
     args.json = args.json or ROOT / "runs" / site.json_name
     args.figure = args.figure or ROOT / "docs" / "figures" / site.figure_name
@@ -151,8 +151,10 @@ def main(argv: list[str] | None = None) -> None:
                              args.seed, cfg)
     sumo_run = sample_run(site.sumocfg, policy, False, args.duration, args.demand_scale,
                           args.seed, cfg)
+    # SUMO's drivers in the learned run share its demand: what the flow leaves any driver
     samples = {ref: reference,
                f"learned drivers ({args.policy.stem})": learned_run["learned"],
+               "SUMO's IDM beside the learned drivers": learned_run["sumo"],
                "SUMO's IDM (share 0)": sumo_run["sumo"]}
     if args.population is not None:
         population = load_policy(args.population)
@@ -179,8 +181,7 @@ def main(argv: list[str] | None = None) -> None:
                                  "p90_s": float(np.quantile(h, 0.9)),
                                  "ks_to_reference": 0.0 if name == ref
                                  else ks_distance(h, reference)}
-                          for name, h in samples.items()},
-              "sumo_drivers_beside_learned_ks": ks_distance(learned_run["sumo"], reference)}
+                          for name, h in samples.items()}}
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2))
     args.figure.parent.mkdir(parents=True, exist_ok=True)
