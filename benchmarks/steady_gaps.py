@@ -9,8 +9,8 @@ from every start, one that keeps what it is given ends where it started. A drive
 ends more than ``SETTLED_DV_MPS`` off the leader's speed has not settled: it is counted,
 and its gap left out.
 
-Beside it, with ``--cache``, the recorded drivers' time gaps while they follow steadily
-(leader within ``STEADY_DV_MPS`` of their speed, |acceleration| under
+Beside it, the recorded drivers' time gaps (every split of ``--cache``) while they follow
+steadily (leader within ``STEADY_DV_MPS`` of their speed, |acceleration| under
 ``STEADY_ACCEL_MPS2``, one sample a second) at speeds near each ``--speed``: NGSIM I-80
 and US-101, and OpenACC's motorway drivers where the cache holds them. A scenario's own
 headways (``benchmarks/headways.py``) also depend on its demand; these do not.
