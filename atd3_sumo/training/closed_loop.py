@@ -26,10 +26,11 @@ the actor; the loss adds ``driver_prior_weight`` · mean |z|² (a Gaussian prior
 share ``unknown_driver_share`` of the rollouts is driven with z = 0, so the prior mean is a
 trained unknown driver (what the validation, and the population protocol, use).
 
-Training runs in phases of growing rollout length (short rollouts are cheap and teach the
-basic response; the last phase rolls out the full 40 s). After every ``eval_every_updates``
-updates the actor drives the validation episodes; the actor kept is the one with the
-fewest validation collisions and, among those, the lowest validation RMSPE.
+Training runs in phases of rollout length (the recipe: one phase of 10-s rollouts; a
+phase of 40-s ones cost about 15 s an update and scored no better, docs/fidelity.md). After
+every ``eval_every_updates`` updates the actor drives the validation episodes; the actor
+kept is the one with the fewest validation collisions and, among those, the lowest
+validation RMSPE.
 """
 
 from __future__ import annotations
