@@ -32,6 +32,7 @@ from atd3_sumo.driver_population import MEAN_DRIVER
 from atd3_sumo.envs.rollout import rollout
 from atd3_sumo.observation import warmup_steps
 from atd3_sumo.policy_file import load_policy
+from atd3_sumo.sumo.outputs.headways import HeadwayConfig, time_headways
 
 STEADY_DV_MPS = 0.5
 """A recorded follower follows steadily while its leader is within this of its speed, m/s."""
@@ -56,13 +57,15 @@ def constant_leader_episodes(n: int, speed_mps: float, time_gap_s: float, rows: 
 
 def steady_time_gaps(episodes, speed_mps: float) -> np.ndarray:
     """Recorded time gaps, s, while following steadily within ``SPEED_BAND_MPS`` of
-    ``speed_mps`` (one sample a second per episode)."""
+    ``speed_mps`` (one sample a second per episode; a gap is read as the headway
+    benchmark reads it, :func:`~atd3_sumo.sumo.outputs.headways.time_headways`)."""
     stride = max(int(round(1.0 / episodes.dt_s)), 1)
     v = episodes.speed_mps[:, ::stride]
     steady = ((np.abs(episodes.leader_speed_mps[:, ::stride] - v) < STEADY_DV_MPS)
-              & (np.abs(episodes.accel_mps2[:, ::stride]) < STEADY_ACCEL_MPS2)
-              & (np.abs(v - speed_mps) <= SPEED_BAND_MPS) & (episodes.gap_m[:, ::stride] > 0))
-    return episodes.gap_m[:, ::stride][steady] / v[steady]
+              & (np.abs(episodes.accel_mps2[:, ::stride]) < STEADY_ACCEL_MPS2))
+    band = (speed_mps - SPEED_BAND_MPS, speed_mps + SPEED_BAND_MPS)
+    return time_headways(np.where(steady, episodes.gap_m[:, ::stride], np.nan), v,
+                         HeadwayConfig(speed_range_mps=(max(band[0], 0.0), band[1])))
 
 
 def _spread(h: np.ndarray, count: bool = False) -> str:
@@ -112,15 +115,14 @@ def main(argv: list[str] | None = None) -> None:
         history = warmup_steps(policy.history_steps)
         rows = history + int(round(args.seconds / policy.dt_s))
         if policy.drivers is None:
-            drive, groups = policy, {"the one driver": np.array([0])}
+            drive, n, groups = policy, 1, {"the one driver": np.array([0])}
         else:
             z = np.vstack([policy.drivers.vector(MEAN_DRIVER)[None], policy.drivers.z])
-            drive = policy.as_drivers(z)
+            drive, n = policy.as_drivers(z), len(z)
             sites = np.asarray(policy.drivers.sites)
             groups = {"unknown driver": np.array([0])} | {
                 f"{site} drivers ({int((sites == site).sum())})": 1 + np.flatnonzero(sites == site)
                 for site in dict.fromkeys(sites)}
-        n = 1 + max(int(i.max()) for i in groups.values())
         print(f"{path}: time gap after {args.seconds:g} s behind the leader (median "
               "[10 %, 90 %] over drivers)")
         for v in args.speed:
@@ -135,6 +137,7 @@ def main(argv: list[str] | None = None) -> None:
                   + ", from " + " / ".join(f"{h0:g}" for h0 in args.start_gap) + " s:")
             for name, rows_of in groups.items():
                 print(f"    {name:32s}" + " / ".join(_settled(end[rows_of]) for end in ends))
+
 
 if __name__ == "__main__":
     main()
