@@ -42,7 +42,9 @@ class ActorSpec:
     members' ``ensemble_combine``; for attention actors β is their mean (still a
     distribution)."""
     ensemble_combine: str = "mean"
-    """How an ensemble joins its members' accelerations: 'mean' or 'median'."""
+    """How an ensemble joins its members' accelerations: 'mean' or 'median' (for an even
+    number of members the lower of the two middle ones, torch's median: of four, the
+    second lowest)."""
     driver_dim: int = 0
     """Length D of each member's driver vector z ('attention-driver' only, which needs
     D >= 1; 0 for every other architecture)."""
@@ -261,7 +263,10 @@ class EnsembleActor(nn.Module):
         return self.join(accel), None if beta is None else beta.mean(dim=0)
 
     def join(self, accel: torch.Tensor) -> torch.Tensor:
-        """The decision of the members' accelerations (K, B): their ``ensemble_combine``."""
+        """The decision of the members' accelerations (K, B): their ``ensemble_combine``.
+        The median of an even K is the lower middle value, not the mean of the two: the
+        shipped files were chosen and measured so (of four, the second lowest, a cautious
+        choice; docs/default_driver.md measures the mean of the two middle ones)."""
         if self.spec.ensemble_combine == "mean":
             return accel.mean(dim=0)
         return accel.median(dim=0).values

@@ -51,6 +51,16 @@ def test_one_batched_pass_is_every_member_deciding_alone(architecture):
     assert members[0].act(STATES, None if z is None else z[:, :3]).spread_mps2 is None
 
 
+
+def test_the_median_of_an_even_number_of_members_is_the_lower_middle_one():
+    # the shipped four-member files were chosen and measured with this median: of four
+    # accelerations, the second lowest (not the mean of the two middle ones)
+    members = [_member(s, "attention") for s in range(4)]
+    ensemble = ensemble_policy(members, combine="median")
+    accel = np.sort(np.stack([m.act(STATES).accel_mps2 for m in members]), axis=0)
+    np.testing.assert_allclose(ensemble.act(STATES).accel_mps2, accel[1], atol=1e-5)
+    assert np.any(accel[1] < np.median(accel, axis=0) - 1e-4)
+
 def test_drivers_are_the_union_and_a_member_that_never_saw_one_drives_it_as_unknown():
     a, b = _member(0, ids=("x", "y")), _member(1, ids=("y", "z"))
     ensemble = ensemble_policy([a, b])
