@@ -33,6 +33,7 @@ Loss of a batch's states (member a°, β°; student a, β) and of the student's 
 from __future__ import annotations
 
 import copy
+import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -320,10 +321,23 @@ def _distil_job(teacher_path: str, k: int, config: DistillConfig, cache_dir, out
             teacher.member(k), windows, fold, config, config.seed + k,
             on_validation=lambda r: queue.put((str(out_dir), r["update"])))
     student.metadata["held_out_drivers"] = sorted(held_out)
+    student.metadata["teacher_member_digest"] = member_digest(teacher, k)
     write_history(out_dir / "history.jsonl", history)
     student.save(out_dir / "policy.pt")
     return str(out_dir / "policy.pt")
 
+
+def member_digest(teacher: Policy, k: int) -> str:
+    """SHA-256 of member ``k``'s weights and driver vectors: the member a student learnt
+    from, whatever the teacher's file is called."""
+    member = teacher.member(k)
+    h = hashlib.sha256()
+    for name, tensor in member.actor.state_dict().items():
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().numpy().tobytes())
+    if member.drivers is not None:
+        h.update(np.ascontiguousarray(member.drivers.z, np.float32).tobytes())
+    return h.hexdigest()
 
 def load_teacher(path: str | Path, train: EpisodeSet) -> Policy:
     """The ensemble at ``path``, refused unless it was trained with its folds recorded
@@ -343,9 +357,9 @@ def distil_ensemble(teacher_path: str | Path, config: DistillConfig, train: Epis
                     progress: bool = True) -> Policy:
     """Distil every member of the ensemble at ``teacher_path`` (trained by
     :func:`~atd3_sumo.training.ensemble.train_ensemble` on ``train``, the training split of
-    the prepared cache ``cache_dir``) under ``out_dir/student_k`` (a finished student is
-    kept), then join and calibrate the students on ``validation``: the students' ensemble
-    policy (not yet written)."""
+    the prepared cache ``cache_dir``) under ``out_dir/student_k`` (a finished student of
+    the same member, by its weights, and configuration is kept), then join and calibrate
+    the students on ``validation``: the students' ensemble policy (not yet written)."""
     start = time.perf_counter()
     teacher = load_teacher(teacher_path, train)
     out_dir = Path(out_dir)
@@ -355,7 +369,11 @@ def distil_ensemble(teacher_path: str | Path, config: DistillConfig, train: Epis
         student_dir.mkdir(parents=True, exist_ok=True)
         paths.append(student_dir / "policy.pt")
         if paths[-1].is_file():
-            if load_policy(paths[-1]).metadata.get("distillation") == config.to_dict():
+            done = load_policy(paths[-1]).metadata
+            if done.get("teacher_member_digest") != member_digest(teacher, k):
+                raise ValueError(f"{paths[-1]} was distilled from another teacher: remove it "
+                                 "or choose another output directory")
+            if done.get("distillation") == config.to_dict():
                 continue
             raise ValueError(f"{paths[-1]} was distilled by another configuration: remove it "
                              "or choose another output directory")

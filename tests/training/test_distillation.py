@@ -86,6 +86,20 @@ def test_students_keep_their_members_folds_and_learn_to_decide_as_they_do(tmp_pa
                  str(tmp_path / "a")]) == 2
     assert "student_0/policy.pt was distilled by another configuration" in \
         capsys.readouterr().err
+    # the students are the teacher's members' by their weights: a renamed teacher keeps
+    # them, another teacher (here another seed) is refused rather than given them
+    (tmp_path / "renamed.pt").write_bytes(teacher_path.read_bytes())
+    assert main(["train", "--trainer", "distil", "--teacher", str(tmp_path / "renamed.pt"),
+                 "--cache", str(cache), "--config", str(tmp_path / "student.json"),
+                 "--out", str(tmp_path / "a")]) == 0
+    assert (tmp_path / "a" / "student_0" / "policy.pt").stat().st_mtime_ns == mtime
+    (tmp_path / "teacher1.json").write_text(json.dumps({**TEACHER, "seed": 1}))
+    assert main(["train", "--trainer", "ensemble", "--cache", str(cache), "--config",
+                 str(tmp_path / "teacher1.json"), "--out", str(tmp_path / "t1")]) == 0
+    capsys.readouterr()
+    assert main(args[:4] + [str(tmp_path / "t1" / "policy.pt")] + args[5:]
+                + ["--out", str(tmp_path / "a")]) == 2
+    assert "student_0/policy.pt was distilled from another teacher" in capsys.readouterr().err
     # a teacher is named with distil only, and must come from the same training split
     assert main(["train", "--trainer", "distil", "--cache", str(cache), "--out",
                  str(tmp_path / "c")]) == 2
