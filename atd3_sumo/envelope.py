@@ -141,47 +141,70 @@ class SpreadThreshold:
     all the same thing and part where each extrapolates in its own way, so a spread above a
     high percentile of the spread on held-out recorded states (the validation split) marks
     a state the policy does not know, whatever box it lies in.
+
+    A driver-conditioned ensemble's members agree more on the unknown driver (z = 0, which
+    every member drives alike) than on a training driver, whom one member of each fold never
+    saw: the spread of a drawn driver's decision is measured against a threshold calibrated
+    on drawn drivers (``drawn_threshold_mps2``) where the file has one.
     """
 
     threshold_mps2: float
-    """Spread above which a decision counts as uncertain, m/s²."""
+    """Spread above which a decision counts as uncertain, m/s² (the unknown driver's, and
+    every decision's where ``drawn_threshold_mps2`` is None)."""
     percentile: float
     """Percentile of the calibration states' spread the threshold is, %."""
     rows: int
     """Calibration states it was fitted on."""
+    drawn_threshold_mps2: float | None = None
+    """Spread above which a training driver's decision (drawn or named) counts as uncertain,
+    m/s², the same percentile of the spread of validation rollouts driven by drawn training
+    drivers; None (files before it): ``threshold_mps2`` for every driver."""
 
     def __post_init__(self):
-        if not (np.isfinite(self.threshold_mps2) and self.threshold_mps2 > 0):
-            raise ValueError(f"the spread threshold must be a finite positive m/s², got "
-                             f"{self.threshold_mps2}")
+        for what in (self.threshold_mps2, self.drawn_threshold_mps2):
+            if what is not None and not (np.isfinite(what) and what > 0):
+                raise ValueError(f"the spread threshold must be a finite positive m/s², got "
+                                 f"{what}")
         if not 0 < self.percentile < 100 or self.rows < 1:
             raise ValueError(f"a spread threshold needs a percentile in (0, 100) and at "
                              f"least one calibration state, got {self.percentile} and "
                              f"{self.rows}")
 
     @classmethod
-    def fit(cls, spread_mps2: np.ndarray, percentile: float) -> SpreadThreshold:
-        """The ``percentile`` of the finite spreads."""
-        spread = np.asarray(spread_mps2, dtype=np.float64)
-        spread = spread[np.isfinite(spread)]
-        if not len(spread):
-            raise ValueError("cannot calibrate a spread threshold on no finite spread")
-        return cls(float(np.percentile(spread, percentile)), float(percentile), len(spread))
+    def fit(cls, spread_mps2: np.ndarray, percentile: float,
+            drawn_spread_mps2: np.ndarray | None = None) -> SpreadThreshold:
+        """The ``percentile`` of the finite spreads (the unknown driver's), and of the drawn
+        drivers' where given."""
+        def at(spread):
+            spread = np.asarray(spread, dtype=np.float64)
+            spread = spread[np.isfinite(spread)]
+            if not len(spread):
+                raise ValueError("cannot calibrate a spread threshold on no finite spread")
+            return float(np.percentile(spread, percentile)), len(spread)
 
-    def exceeds(self, spread_mps2: np.ndarray) -> np.ndarray:
-        """Whether each spread lies above the threshold (NaN does)."""
+        threshold, rows = at(spread_mps2)
+        drawn = None if drawn_spread_mps2 is None else at(drawn_spread_mps2)[0]
+        return cls(threshold, float(percentile), rows, drawn)
+
+    def exceeds(self, spread_mps2: np.ndarray, drawn: np.ndarray | None = None) -> np.ndarray:
+        """Whether each spread lies above its threshold (NaN does); ``drawn`` (bool, the
+        same shape) marks the decisions of training drivers."""
+        threshold = self.threshold_mps2
+        if drawn is not None and self.drawn_threshold_mps2 is not None:
+            threshold = np.where(drawn, self.drawn_threshold_mps2, threshold)
         with np.errstate(invalid="ignore"):
-            return ~(np.asarray(spread_mps2) <= self.threshold_mps2)
+            return ~(np.asarray(spread_mps2) <= threshold)
 
     def to_dict(self) -> dict:
         """JSON-able form."""
         return {"threshold_mps2": self.threshold_mps2, "percentile": self.percentile,
-                "rows": self.rows}
+                "rows": self.rows, "drawn_threshold_mps2": self.drawn_threshold_mps2}
 
     @classmethod
     def from_dict(cls, d: dict) -> SpreadThreshold:
         """Inverse of :meth:`to_dict`; a missing or non-finite threshold is refused."""
         if "threshold_mps2" not in d:
             raise ValueError("the spread threshold has no threshold_mps2")
+        drawn = d.get("drawn_threshold_mps2")
         return cls(float(d["threshold_mps2"]), float(d.get("percentile", 0.0)),
-                   int(d.get("rows", 0)))
+                   int(d.get("rows", 0)), None if drawn is None else float(drawn))

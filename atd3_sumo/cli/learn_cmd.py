@@ -228,12 +228,15 @@ def _train_ensemble(args, config, train, validation):
 def _print_calibration(policy) -> None:
     """What the validation split chose for an ensemble."""
     c = policy.metadata["calibration"]
+    t = c["spread_threshold"]
+    drawn = t.get("drawn_threshold_mps2")
     print(f"combination: {c['combine']} (validation driver-mean RMSPE "
           + ", ".join(f"{k} {100 * v['rmspe_driver_mean']:.2f} %"
                       for k, v in c["validation"].items())
-          + f"); spread threshold {c['spread_threshold']['threshold_mps2']:.3f} m/s² "
-          f"(p{c['spread_threshold']['percentile']:g} of "
-          f"{c['spread_threshold']['rows']} closed-loop validation decisions)", flush=True)
+          + f"); spread threshold {t['threshold_mps2']:.3f} m/s² "
+          + ("" if drawn is None else f"(unknown driver), {drawn:.3f} m/s² (drawn drivers) ")
+          + f"(p{t['percentile']:g} of {t['rows']} closed-loop validation decisions)",
+          flush=True)
 
 
 def _distil_config(args, overrides: dict):

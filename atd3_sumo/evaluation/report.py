@@ -156,14 +156,18 @@ def model_card(policy: Policy, metrics: dict) -> str:
                   f"{100 * (m['fold_rmspe_driver_mean'] or float('nan')):.2f} % | "
                   f"{m['fold_collisions']} | {m['train_time_s']:.0f} |"
                   for k, m in enumerate(ensemble)]
+        drawn = ("" if t.get("drawn_threshold_mps2") is None else
+                 f" driven by the unknown driver, and {t['drawn_threshold_mps2']:.3f} m/s² on "
+                 "as many of those driven by drawn training drivers (the threshold of a "
+                 "training driver's decision)")
         lines += ["", f"On the validation split (drivers no member saw), the members' "
                   f"accelerations joined by their mean or median scored (mean of the "
                   f"validation drivers' RMSPEs) {scores}: the file joins them by "
                   f"**{c['combine']}**. The spread (standard deviation of the members' "
                   f"accelerations) exceeds {t['threshold_mps2']:.3f} m/s² on "
                   f"{100 - t['percentile']:g} % of the {t['rows']} decisions of the "
-                  "closed-loop validation rollouts: in SUMO, a decision above it is handed "
-                  "to SUMO as `uncertain` (`--envelope-rule`)."]
+                  f"closed-loop validation rollouts{drawn}: in SUMO, a decision above it "
+                  "is handed to SUMO as `uncertain` (`--envelope-rule`)."]
     if policy.drivers is not None:
         pop = policy.drivers
         sites = ", ".join(f"{n} on {site}" for site, n in

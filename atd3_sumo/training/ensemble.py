@@ -15,7 +15,10 @@ and calibrated on the validation split, which no member saw:
 - the spread threshold (:class:`atd3_sumo.envelope.SpreadThreshold`): a high percentile of
   the members' spread over every decision of those closed-loop validation rollouts (the
   states learned drivers reach when they drive, as in SUMO; on the recorded states, whose
-  measurement noise the drivers never reproduce, the percentile was twice as high).
+  measurement noise the drivers never reproduce, the percentile was twice as high); and
+  the same percentile over those rollouts driven by drawn training drivers, the drawn
+  drivers' threshold (a member that never saw a driver drives it as the unknown one, so
+  members agree less on training drivers than on the unknown driver).
 
 Members train in separate processes (``workers`` at a time, one torch thread each); each
 writes its checkpoint at every validation point and its policy when done, so an interrupted
@@ -53,7 +56,10 @@ from atd3_sumo.training.overrides import merged
 
 
 def _member_recipe() -> ClosedLoopConfig:
-    return population_recipe(weighting="drivers", weighted_normalizer=True)
+    base = population_recipe()
+    return population_recipe(weighting="drivers", weighted_normalizer=True,
+                             unknown_driver_share=0.8,
+                             loss=replace(base.loss, gap_weight=0.1))
 
 
 @dataclass(frozen=True)
@@ -63,7 +69,9 @@ class EnsembleConfig:
     member: ClosedLoopConfig = field(default_factory=_member_recipe)
     """Recipe of every member (its seed is ``seed`` + the member's index): the driver-
     conditioned population actor, every training driver weighing alike, the normaliser
-    fitted to the rows weighed the same way (the NGSIM + OpenACC recipe)."""
+    fitted to the rows weighed the same way (the NGSIM + OpenACC recipe), the unknown driver
+    in 80 % of the rollouts and the gap term at 0.1 (the rollout's gap held to the recorded
+    one; docs/default_driver.md measures both against the recipe without them)."""
     members: int = 4
     """K, members (and folds of the training drivers); at least 2."""
     seed: int = 0
@@ -213,9 +221,16 @@ def run_member_jobs(job, todo: list[tuple[tuple, int]], workers: int, verb: str,
     bar.close()
 
 
+DRAWN_CALIBRATION_SEED = 0
+"""Seeds the training drivers drawn for the validation episodes that calibrate the drawn
+drivers' spread threshold."""
+
+
 def calibrate(policy: Policy, validation: EpisodeSet, spread_percentile: float) -> dict:
     """Choose the ensemble's combination and spread threshold on ``validation`` (drivers no
-    member saw), setting both on ``policy``; what was measured."""
+    member saw), setting both on ``policy``; what was measured. A driver-conditioned
+    ensemble gets a second threshold, at the same percentile of the spread of the
+    validation episodes driven by drawn training drivers (one each)."""
     history = warmup_steps(policy.history_steps)
     scores, spread = {}, {}
     for combine in COMBINES:
@@ -228,7 +243,13 @@ def calibrate(policy: Policy, validation: EpisodeSet, spread_percentile: float) 
                            "rmspe_driver_mean": float(np.mean(per_driver))}
     policy.combine = min(COMBINES, key=lambda c: (scores[c]["collisions"],
                                                   scores[c]["rmspe_driver_mean"]))
-    policy.spread_threshold = SpreadThreshold.fit(spread[policy.combine], spread_percentile)
+    drawn = None
+    if policy.drivers is not None:  # SUMO draws a training driver for every learned vehicle
+        z = policy.drivers.sample(np.random.default_rng(DRAWN_CALIBRATION_SEED), len(validation))
+        _, drawn = rollout_with_spread(policy.as_drivers(z), validation, history,
+                                       policy.accel_bounds_mps2)
+    policy.spread_threshold = SpreadThreshold.fit(spread[policy.combine], spread_percentile,
+                                                  drawn)
     return {"combine": policy.combine, "validation": scores,
             "spread_threshold": policy.spread_threshold.to_dict()}
 

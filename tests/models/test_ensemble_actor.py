@@ -130,3 +130,24 @@ def test_the_spread_rule_needs_a_threshold_and_auto_takes_it_where_there_is_one(
         ["spread", "box", "spread", "both"]
     assert list(ensemble.spread_threshold.exceeds(np.array([0.1, 0.3, np.nan]))) == \
         [False, True, True]
+
+
+def test_a_training_driver_s_decision_meets_the_drawn_drivers_threshold_where_there_is_one():
+    spread = np.array([0.1, 0.3, 0.3, 0.5, np.nan])
+    drawn = np.array([False, False, True, True, True])
+    one = SpreadThreshold(0.2, 99.0, 10)
+    assert list(one.exceeds(spread, drawn)) == [False, True, True, True, True]
+    two = SpreadThreshold(0.2, 99.0, 10, drawn_threshold_mps2=0.4)
+    assert list(two.exceeds(spread, drawn)) == [False, True, False, True, True]
+    assert list(two.exceeds(spread)) == [False, True, True, True, True]  # no kinds: the first
+    assert SpreadThreshold.from_dict(two.to_dict()) == two
+    # files before the second threshold load with one threshold for every driver
+    assert SpreadThreshold.from_dict({"threshold_mps2": 0.2, "percentile": 99.0,
+                                      "rows": 10}).drawn_threshold_mps2 is None
+    for bad in (float("nan"), 0.0, -1.0):
+        with pytest.raises(ValueError, match="finite positive"):
+            SpreadThreshold(0.2, 99.0, 10, drawn_threshold_mps2=bad)
+    # each is the same percentile of its own rollouts' spreads
+    fitted = SpreadThreshold.fit(np.arange(101.0), 90.0, np.arange(101.0) * 2)
+    assert (fitted.threshold_mps2, fitted.drawn_threshold_mps2, fitted.rows) == \
+        (90.0, 180.0, 101)

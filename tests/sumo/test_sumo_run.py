@@ -181,6 +181,26 @@ def test_the_spread_rule_hands_uncertain_decisions_to_sumo(policy, tmp_path):
         both["uncertain"] + both["out_of_envelope"]
 
 
+def test_training_drivers_meet_their_own_spread_threshold_and_the_unknown_driver_its(
+        policy, tmp_path):
+    """A file with a drawn drivers' threshold tests a drawn driver's decision against it and
+    the unknown driver's (--drivers mean) against the other."""
+    from dataclasses import replace
+
+    from atd3_sumo.envelope import SpreadThreshold
+
+    split = replace(policy, spread_threshold=SpreadThreshold(10.0, 50.0, 1,
+                                                             drawn_threshold_mps2=0.05))
+    handed = {}
+    for drivers in ("population", "mean"):
+        s = run_scenario(load_scenario("highway"), split, tmp_path / drivers,
+                         RunConfig(seed=5, share=0.5, duration_s=DURATION_S, progress=False,
+                                   drivers=drivers))
+        handed[drivers] = s["handovers_to_sumo_vehicle_steps"]["uncertain"]
+        assert s["envelope"]["drawn_spread_threshold_mps2"] == 0.05
+    assert handed["population"] > 0 and handed["mean"] == 0
+
+
 def test_policy_without_envelope_keeps_learned_control(policy, tmp_path):
     from dataclasses import replace
 

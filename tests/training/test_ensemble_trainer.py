@@ -15,6 +15,7 @@ from atd3_sumo.physics import IDMParams
 from atd3_sumo.policy_file import load_policy
 from atd3_sumo.training.closed_loop import Windows
 from atd3_sumo.training.ensemble import (
+    DRAWN_CALIBRATION_SEED,
     EnsembleConfig,
     driver_folds,
     without_drivers,
@@ -91,6 +92,12 @@ def test_members_never_train_on_their_fold_and_the_ensemble_is_calibrated(tmp_pa
     assert policy.spread_threshold.rows == spread.size
     assert np.mean(spread > policy.spread_threshold.threshold_mps2) == pytest.approx(0.005,
                                                                                      abs=2e-3)
+    # and the drawn drivers' threshold on the same episodes, each driven by a drawn driver
+    z = policy.drivers.sample(np.random.default_rng(DRAWN_CALIBRATION_SEED), len(validation))
+    _, drawn = rollout_with_spread(policy.as_drivers(z), validation, 10,
+                                   policy.accel_bounds_mps2)
+    assert np.mean(drawn > policy.spread_threshold.drawn_threshold_mps2) == \
+        pytest.approx(0.005, abs=2e-3)
     # run again: the finished members are kept, and the same seed gives the same file
     mtime = (tmp_path / "a" / "member_0" / "policy.pt").stat().st_mtime_ns
     assert main(args + ["--out", str(tmp_path / "a")]) == 0

@@ -661,10 +661,11 @@ class LearnedDriverController:
                 reason[k[~inside]] = "out_of_envelope"
                 k, states = k[inside], states[inside]
         if len(k):
-            out = self.policy.act(states, self.driver_z[obs["slots"][k]]
-                                  if self.policy.driver_dim else None)
+            z = self.driver_z[obs["slots"][k]] if self.policy.driver_dim else None
+            out = self.policy.act(states, z)
             if self.rule != "box":  # the members' spread: one more test of the same pass
-                sure = ~self.policy.spread_threshold.exceeds(out.spread_mps2)
+                drawn = None if z is None else z.any(axis=1)  # z = 0: the unknown driver
+                sure = ~self.policy.spread_threshold.exceeds(out.spread_mps2, drawn)
                 in_envelope[k] = np.where(in_envelope[k] == 0, 0, sure)
                 if handover:
                     reason[k[~sure]] = "uncertain"

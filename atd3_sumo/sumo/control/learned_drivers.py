@@ -7,7 +7,7 @@ uses at every step.
     from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 
     libsumo.start(["sumo", "-c", "motorway.sumocfg", "--seed", "7"])   # step length 0.1 s
-    drivers = LearnedDrivers(load_policy("policies/atd3_distilled.pt"), vtypes=["car"], seed=7)
+    drivers = LearnedDrivers(load_policy("policies/atd3_distilled_v2.pt"), vtypes=["car"], seed=7)
     while libsumo.simulation.getMinExpectedNumber() > 0:
         libsumo.simulationStep()
         drivers.step()
@@ -367,7 +367,8 @@ def envelope_summary(policy: Policy, mode: str, rule: str, tally: RunTally) -> d
         "high": [float(x) for x in env.high],
         "bound_percentiles": list(env.bound_percentiles)}
     spread = {} if rule == "box" else {
-        "spread_threshold_mps2": policy.spread_threshold.threshold_mps2}
+        "spread_threshold_mps2": policy.spread_threshold.threshold_mps2,
+        "drawn_spread_threshold_mps2": policy.spread_threshold.drawn_threshold_mps2}
     return {
         "in_force": mode,
         "rule": rule,
