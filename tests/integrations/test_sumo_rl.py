@@ -79,11 +79,17 @@ def test_cologne1_single_agent_two_episodes(policy):
 
 @pytest.mark.sumo
 @pytest.mark.slow
-def test_a_vehicle_handed_back_too_near_its_collision_gap_stays_with_sumo(policy):
+def test_a_vehicle_handed_back_too_near_its_collision_gap_stays_with_sumo():
     """cologne1 at 7:00, every vehicle learned, fixed time, seed 9 (the sumo-rl study's
     one collision before ``too_close``): SUMO braked a follower to 3 mm beyond its minGap
-    after a cut-in, and a learned command could not have stopped it in 3 mm."""
+    after a cut-in, and a learned command could not have stopped it in 3 mm. The drivers
+    are the previous default's (policies/atd3_distilled.pt), with whom the episode meets
+    that situation; the default's drivers do not."""
+    from atd3_sumo.policy_file import load_policy
+    from atd3_sumo.shipped import POLICY_PATH
+
     _needs_sumo_rl()
+    policy = load_policy(POLICY_PATH.with_name("atd3_distilled.pt"))
     net = {**srl.resco_network("cologne1"), "num_seconds": 900}
     env = srl.learned_sumo_rl_env(**net, policy=policy, share=1.0, sumo_seed=9,
                                   fixed_ts=True, sumo_warnings=False, keep_traces=False)

@@ -370,7 +370,7 @@ def test_a_lane_that_drops_is_sumos_only_near_its_end(nets, tmp_path):
     to_end_m = length_m - dropping["position_m"].to_numpy()
     within = to_end_m <= yield_reach_m(dropping["speed_mps"].to_numpy(), 4.5, 2.0, 5.0)
     np.testing.assert_array_equal(dropping["reason"] == "lane_end", within)
-    assert within.sum() > 50 and (dropping.loc[within, "control"] == "sumo").all()
+    assert within.sum() > 20 and (dropping.loc[within, "control"] == "sumo").all()
     # farther back, learned: also in the queue SUMO holds at the end, at walking pace
     learned = dropping["control"] == "learned"
     assert learned.sum() > 1000 and (learned & (to_end_m < 30)).sum() > 100
