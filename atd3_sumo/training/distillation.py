@@ -339,6 +339,7 @@ def member_digest(teacher: Policy, k: int) -> str:
         h.update(np.ascontiguousarray(member.drivers.z, np.float32).tobytes())
     return h.hexdigest()
 
+
 def load_teacher(path: str | Path, train: EpisodeSet) -> Policy:
     """The ensemble at ``path``, refused unless it was trained with its folds recorded
     (:func:`~atd3_sumo.training.ensemble.train_ensemble`) on ``train``."""

@@ -56,10 +56,9 @@ from atd3_sumo.training.overrides import merged
 
 
 def _member_recipe() -> ClosedLoopConfig:
-    base = population_recipe()
-    return population_recipe(weighting="drivers", weighted_normalizer=True,
-                             unknown_driver_share=0.8,
-                             loss=replace(base.loss, gap_weight=0.1))
+    recipe = population_recipe(weighting="drivers", weighted_normalizer=True,
+                               unknown_driver_share=0.8)
+    return replace(recipe, loss=replace(recipe.loss, gap_weight=0.1))
 
 
 @dataclass(frozen=True)
