@@ -227,7 +227,7 @@ class _SignalOnFirstRead(io.BytesIO):
         return super().read(*args)
 
 
-def test_a_signal_during_a_csv_read_is_recorded_and_the_rows_are_kept():
+def test_a_signal_during_a_csv_read_reaches_the_handler_and_the_rows_are_kept():
     import pyarrow as pa
     import pyarrow.csv as pc
 
@@ -249,11 +249,14 @@ def test_a_signal_during_a_csv_read_is_recorded_and_the_rows_are_kept():
                 break
         else:
             pytest.fail("pyarrow never cancelled a CSV read on SIGTERM")
-        assert received[-1:] == [signal.SIGTERM]  # and hands the signal on
-        seen = len(received)
-        # ours reads again (pyarrow cancels almost every such read: 298 of 300 here)
         table = read_csv(_SignalOnFirstRead(rows), read_options=blocks)
+        assert table.column("b").to_pylist() == [2 * i for i in range(n)]
+        # threaded reads as a run makes them: pyarrow alone lost 6 to 38 of 300 signals
+        # here (the read ended and the handler never ran); none may be lost
+        small = rows[: rows.index(b"1000,")]
+        for k in range(200):
+            received.clear()
+            assert read_csv(_SignalOnFirstRead(small)).num_rows == 1000
+            assert received == [signal.SIGTERM], f"read {k}: the signal was lost"
     finally:
         signal.signal(signal.SIGTERM, previous)
-    assert set(received[seen:]) <= {signal.SIGTERM}
-    assert table.column("b").to_pylist() == [2 * i for i in range(n)]
