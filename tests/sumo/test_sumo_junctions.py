@@ -333,6 +333,21 @@ def _fcd_chord_check(out: Path, trace: pd.DataFrame, length_m: float = 5.0) -> i
     return len(rows)
 
 
+def _leaders_with_back_in_junction(out: Path, trace: pd.DataFrame,
+                                   length_m: float = 5.0) -> int:
+    """Learned decisions, of a driver not yet past the junction, behind a leader past it
+    whose back is still inside it (the leader's FCD position on its lane under its length):
+    getLeader maps that back into the driver's lane, and says -1 side by side."""
+    fcd = pd.read_parquet(out / "fcd.parquet").set_index(["timestep_time", "vehicle_id"])
+    rows = trace[(trace["control"] == "learned") & (trace["leader"] != "")
+                 & ~trace["leader"].str.startswith(STOP_LINE_PREFIX)]
+    lead = fcd.loc[list(zip(rows["time_s"], rows["leader"], strict=True))]
+    past = ~lead["vehicle_lane"].str.startswith(":").to_numpy()
+    back_inside = lead["vehicle_pos"].to_numpy() < length_m
+    behind = rows["edge"].to_numpy() != lead["vehicle_edge"].to_numpy()
+    return int(np.count_nonzero(past & back_inside & behind))
+
+
 @pytest.mark.sumo
 def test_merging_lanes_every_driver_learned(nets, tmp_path):
     routes = _learned_routes(
@@ -342,8 +357,10 @@ def test_merging_lanes_every_driver_learned(nets, tmp_path):
     assert summary["collisions"] == 0
     handed = summary["handovers_to_sumo_vehicle_steps"]
     assert handed["right_of_way"] > 0 and handed["junction_foe"] > 0
-    # SUMO's link leaders (a foe on the other merging lane) are never fed to the policy
+    # SUMO's link leaders (a foe on the other merging lane) are never fed to the policy,
+    # nor is a leader past the merge whose back is still inside the junction
     assert _fcd_chord_check(tmp_path / "m", trace) > 10_000
+    assert _leaders_with_back_in_junction(tmp_path / "m", trace) == 0
     # fcd.parquet: a row per vehicle and step, each with its edge
     fcd = pd.read_parquet(tmp_path / "m" / "fcd.parquet")
     assert fcd["vehicle_id"].notna().all()

@@ -215,6 +215,7 @@ class LearnedDriverController:
         self._interval_s = self.dt_s  # until the next step
         self._lane_path: dict[str, tuple] = {}  # internal lane -> it and its internal successors
         self._lane_foes: dict[str, tuple] = {}  # internal lane -> its internal foe lanes
+        self._merges: dict[tuple, bool] = {}  # (junction path, lane) -> a foe merges into it
         self._leader_decel: dict[str, float] = {}  # vehicle -> its apparent decel, m/s²
         self.window_breaks: Counter = Counter()
         """Observations after which the window was kept across a break: leader_changes
@@ -531,7 +532,11 @@ class LearnedDriverController:
     def _link_leaders(self, ids, code, internal, to_lane_end_m, leader) -> np.ndarray:
         """Drivers whose leader is a link leader: on a junction lane that is not on their
         own path (a merging or crossing foe; getLeader gives its distance along the paths
-        after the merge point, 0 or -1 side by side, not a bumper gap)."""
+        after the merge point, 0 or -1 side by side, not a bumper gap), or past the merge
+        with its back still inside the junction, on the lane a foe lane of their path
+        merges into (getLeader maps its back into their lane and answers -1 side by side
+        there too; which of the merging lanes its back is on TraCI does not say, so a
+        leader that came along their own path counts as well until its back is out)."""
         out = np.zeros(len(ids), bool)
         lanes = self._lanes
         v = self.sumo.vehicle
@@ -539,14 +544,29 @@ class LearnedDriverController:
         near = (leader != "") & (internal | (to_lane_end_m <= self.config.lookahead_m))
         for i in np.flatnonzero(near):
             lead_lane, mine = v.getLaneID(leader[i]), lanes["lane"][code[i]]
-            if not lead_lane.startswith(":") or lead_lane == mine:
+            if lead_lane == mine:
                 continue
             path = set(self._path(mine)) if internal[i] else set()
             for link in v.getNextLinks(ids[i]):
                 if link[4]:
                     path.update(self._path(link[4]))
-            out[i] = lead_lane not in path
+            if lead_lane.startswith(":"):
+                out[i] = lead_lane not in path
+            elif v.getLanePosition(leader[i]) < v.getLength(leader[i]):
+                out[i] = self._merges_into(path, lead_lane)
         return out
+
+    def _merges_into(self, path: set, lane: str) -> bool:
+        """Whether a foe lane of a junction path (internal lanes) leads into ``lane``: the
+        path's lanes and that foe's merge there."""
+        key = (frozenset(path), lane)
+        merges = self._merges.get(key)
+        if merges is None:
+            foes = {f for x in path for f in self.sumo.lane.getInternalFoes(x)} - path
+            ends = {self._path(f)[-1] for f in foes}
+            merges = self._merges[key] = any(
+                link[0] == lane for end in ends for link in self.sumo.lane.getLinks(end))
+        return merges
 
     def _stop_lines(self, ids, slots, speed, leader, gap, leader_speed, link_leader) -> None:
         """A red (or stoppable yellow) signal's stop line becomes a standing leader where it

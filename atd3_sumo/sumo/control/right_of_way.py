@@ -25,8 +25,10 @@ controller makes those checks itself, with what TraCI documents:
   is SUMO's for the step (reason ``junction_foe``), as SUMO's bit 5 would make it yield to
   a foe already inside; so is a driver whose ``getLeader`` answer is a *link leader*: a
   vehicle on another, merging junction lane, whose distance is SUMO's estimate along the
-  paths after the merge point (0 or -1 when the two are side by side), not a bumper gap.
-  Such a step is not observed by the learned driver (its window stays as it was).
+  paths after the merge point (0 or -1 when the two are side by side), not a bumper gap;
+  and so is a leader past a merge whose back is still inside the junction (getLeader maps
+  that back into the driver's lane, -1 side by side again). Such a step is not observed by
+  the learned driver (its window stays as it was).
 
 :class:`SignalEntries` counts entries into a signalised junction on red: a vehicle whose
 next signal link changes from one step to the next has passed its stop line in that step,
