@@ -9,7 +9,7 @@ from atd3_sumo.cli.sumo_cmd import SHIPPED_POLICY
 
 @pytest.fixture(scope="session")
 def policy_path():
-    """The shipped default policy file (policies/atd3_distilled_v2.pt)."""
+    """The shipped default policy file (policies/atd3_distilled_v3.pt)."""
     assert SHIPPED_POLICY.is_file(), f"{SHIPPED_POLICY} is missing"
     return SHIPPED_POLICY
 

@@ -52,17 +52,18 @@ def _reproduces(policy, cache) -> None:
 
 @pytest.mark.slow
 def test_shipped_policy_reproduces_its_test_metrics(policy, all_human_data):
-    """The default (policies/atd3_distilled_v2.pt, the students of an ensemble on NGSIM +
+    """The default (policies/atd3_distilled_v3.pt, the students of an ensemble on NGSIM +
     OpenACC): one batched pass of its members gives the stored metrics."""
     assert policy.members > 1 and "distillation" in policy.metadata
     _reproduces(policy, all_human_data)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["atd3_ensemble_v2.pt", "atd3_distilled.pt",
+@pytest.mark.parametrize("name", ["atd3_ensemble_v3.pt", "atd3_distilled_v2.pt",
+                                  "atd3_ensemble_v2.pt", "atd3_distilled.pt",
                                   "atd3_ensemble.pt"])
 def test_named_ensembles_reproduce_their_test_metrics(name, all_human_data):
-    """The default's teacher, the previous default and its teacher."""
+    """The default's teacher, and the earlier defaults with their teachers."""
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.shipped import POLICY_PATH
 

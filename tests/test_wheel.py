@@ -73,7 +73,7 @@ def test_the_wheel_holds_the_package_and_the_shipped_data(installed, tmp_path):
     module, networks, policy, checkout, cache, source = json.loads(out)
     assert Path(module).is_relative_to(site) and not Path(module).is_relative_to(REPO)
     assert Path(networks) == site / "atd3_sumo" / "shipped" / "networks"
-    assert Path(policy) == site / "atd3_sumo" / "shipped" / "policies" / "atd3_distilled_v2.pt"
+    assert Path(policy) == site / "atd3_sumo" / "shipped" / "policies" / "atd3_distilled_v3.pt"
     assert checkout == "None"
     # installed: the cache in the user's cache folder, the sources in ./ngsim
     assert Path(cache) == tmp_path / "xdg" / "atd3-sumo"

@@ -340,7 +340,7 @@ def learned_sumo_rl_env(net_file: str | Path, route_file: str | Path, *,
     ``net_file``, ``route_file``: the SUMO network and routes (e.g. from
     :func:`resco_network`). The learned drivers' options (keywords; their defaults are
     those of ``LearnedDriversSumoEnv``): ``policy``: a Policy or a policy file (default:
-    the shipped default ``policies/atd3_distilled_v2.pt``); ``share`` (default 0.3): the fraction of
+    the shipped default ``policies/atd3_distilled_v3.pt``); ``share`` (default 0.3): the fraction of
     vehicles (0-1, drawn per vehicle from ``drivers_seed`` and its id) that learned drivers
     drive, 1.0 = every vehicle, 0 or None = none (SUMO's drivers at 0.1-s steps);
     ``vtypes``: vTypes whose every vehicle is learned too; ``drivers``: 'population' (each

@@ -36,11 +36,12 @@ _SHIPPED = CHECKOUT_DIR or _PACKAGE_DATA
 NETWORKS_DIR = _SHIPPED / "networks"
 """The shipped scenarios: one folder per scenario (``highway``, ``motorway``, ``ring``,
 ``ngsim_replay``)."""
-POLICY_PATH = _SHIPPED / "policies" / "atd3_distilled_v2.pt"
+POLICY_PATH = _SHIPPED / "policies" / "atd3_distilled_v3.pt"
 """The default ATD3 policy, for every road (its model card beside it,
-``atd3_distilled_v2.md``): an ensemble trained on all the human data (NGSIM + OpenACC), with
-the unknown driver in 80 % of its rollouts and the gap term, distilled into four students of
-hidden 32 that decide as its members do at the cost of about one network. Its teacher,
-``atd3_ensemble_v2.pt``, the previous default ``atd3_distilled.pt`` and its teacher
+``atd3_distilled_v3.md``): an ensemble trained on all the human data (NGSIM + OpenACC), with
+the unknown driver in 80 % of its rollouts and the gap term at 0.3, distilled into four
+students of hidden 32 that decide as its members do at the cost of about one network. Its
+teacher, ``atd3_ensemble_v3.pt``, the earlier defaults ``atd3_distilled_v2.pt`` (gap term
+0.1) and ``atd3_distilled.pt`` with their teachers ``atd3_ensemble_v2.pt`` and
 ``atd3_ensemble.pt``, and the older single networks, ``atd3_ngsim.pt`` and
 ``atd3_ngsim_openacc.pt``, are named alternatives beside it."""

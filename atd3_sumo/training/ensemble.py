@@ -58,7 +58,7 @@ from atd3_sumo.training.overrides import merged
 def _member_recipe() -> ClosedLoopConfig:
     recipe = population_recipe(weighting="drivers", weighted_normalizer=True,
                                unknown_driver_share=0.8)
-    return replace(recipe, loss=replace(recipe.loss, gap_weight=0.1))
+    return replace(recipe, loss=replace(recipe.loss, gap_weight=0.3))
 
 
 @dataclass(frozen=True)
@@ -69,7 +69,7 @@ class EnsembleConfig:
     """Recipe of every member (its seed is ``seed`` + the member's index): the driver-
     conditioned population actor, every training driver weighing alike, the normaliser
     fitted to the rows weighed the same way (the NGSIM + OpenACC recipe), the unknown driver
-    in 80 % of the rollouts and the gap term at 0.1 (the rollout's gap held to the recorded
+    in 80 % of the rollouts and the gap term at 0.3 (the rollout's gap held to the recorded
     one; docs/default_driver.md measures both against the recipe without them)."""
     members: int = 4
     """K, members (and folds of the training drivers); at least 2."""

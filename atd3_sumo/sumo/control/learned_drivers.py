@@ -7,7 +7,7 @@ uses at every step.
     from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
 
     libsumo.start(["sumo", "-c", "motorway.sumocfg", "--seed", "7"])   # step length 0.1 s
-    drivers = LearnedDrivers(load_policy("policies/atd3_distilled_v2.pt"), vtypes=["car"], seed=7)
+    drivers = LearnedDrivers(load_policy("policies/atd3_distilled_v3.pt"), vtypes=["car"], seed=7)
     while libsumo.simulation.getMinExpectedNumber() > 0:
         libsumo.simulationStep()
         drivers.step()
