@@ -80,18 +80,19 @@ def test_cologne1_single_agent_two_episodes(policy):
 @pytest.mark.sumo
 @pytest.mark.slow
 def test_a_vehicle_handed_back_too_near_its_collision_gap_stays_with_sumo():
-    """cologne1 at 7:00, every vehicle learned, fixed time, seed 9 (the sumo-rl study's
-    one collision before ``too_close``): SUMO braked a follower to 3 mm beyond its minGap
-    after a cut-in, and a learned command could not have stopped it in 3 mm. The drivers
-    are the previous default's (policies/atd3_distilled.pt), with whom the episode meets
-    that situation; the default's drivers do not."""
+    """cologne1 at 7:00, every vehicle learned, fixed time: SUMO brakes a follower to just
+    beyond its minGap (the sumo-rl study's one collision before ``too_close``: 3 mm after a
+    cut-in, seed 9), and no learned command could stop it in time. The drivers are
+    policies/atd3_distilled.pt's; with the current code the episode of seed 1 meets that
+    situation (seed 9's, since a leader past a merge is SUMO's, no longer does, nor does the
+    default's seed 0, 1 or 9)."""
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.shipped import POLICY_PATH
 
     _needs_sumo_rl()
     policy = load_policy(POLICY_PATH.with_name("atd3_distilled.pt"))
     net = {**srl.resco_network("cologne1"), "num_seconds": 900}
-    env = srl.learned_sumo_rl_env(**net, policy=policy, share=1.0, sumo_seed=9,
+    env = srl.learned_sumo_rl_env(**net, policy=policy, share=1.0, sumo_seed=1,
                                   fixed_ts=True, sumo_warnings=False, keep_traces=False)
     try:
         env.reset()
