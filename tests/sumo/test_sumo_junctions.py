@@ -267,8 +267,9 @@ def test_cycling_signal_every_learned_driver_stops_for_red(nets, tmp_path):
 COLLISION_CASES = {
     # SUMO's defaults: Krauss' factor 1, a gap below minGap (2.5 m) is a collision
     "sumo_defaults": ("", "", 2.5),
-    # the vType's own collisionMinGapFactor
-    "vtype_factor": ("", ' collisionMinGapFactor="0.8"', 2.0),
+    # the vType's own collisionMinGapFactor, high enough that the floor acts (the default
+    # driver queues 2.0 m behind a car on its own: 0.8 would test nothing)
+    "vtype_factor": ("", ' collisionMinGapFactor="0.95"', 2.375),
     # the configuration's option, over every vType's own
     "option_factor": ('<collision.mingap-factor value="0.9"/>',
                       ' collisionMinGapFactor="0.2"', 2.25),
