@@ -268,7 +268,7 @@ COLLISION_CASES = {
     # SUMO's defaults: Krauss' factor 1, a gap below minGap (2.5 m) is a collision
     "sumo_defaults": ("", "", 2.5),
     # the vType's own collisionMinGapFactor, high enough that the floor acts (the default
-    # driver queues 2.0 m behind a car on its own: 0.8 would test nothing)
+    # driver keeps more than 0.8 x 2.5 m behind a car on its own: 0.8 would test nothing)
     "vtype_factor": ("", ' collisionMinGapFactor="0.95"', 2.375),
     # the configuration's option, over every vType's own
     "option_factor": ('<collision.mingap-factor value="0.9"/>',
