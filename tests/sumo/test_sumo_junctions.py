@@ -292,8 +292,7 @@ def test_learned_drivers_keep_sumos_collision_rule_at_a_queue_tail(nets, tmp_pat
     assert summary["collisions"] == 0 and summary["faults"]["teleports"] == 0
     assert summary["collision_definition"]["vtype_factors"]["learned"] == \
         pytest.approx(gap_m / 2.5)
-    behind_cars = trace[(trace["leader"] != "") & ~trace["leader"].str.startswith(
-        STOP_LINE_PREFIX) & (trace["control"] == "learned")]
+    behind_cars = _learned_behind_cars(trace)
     assert len(behind_cars) > 1000 and behind_cars["gap_m"].min() >= gap_m
     assert summary["interventions_vehicle_steps"]["collision_gap"] > 0
     assert summary["signals"]["red_entries"] == 0 and _control_share(summary) >= 0.5
@@ -316,6 +315,12 @@ def test_minor_road_drivers_yield_to_the_major_road(nets, tmp_path):
     assert _control_share(summary) >= 0.5
 
 
+def _learned_behind_cars(trace: pd.DataFrame) -> pd.DataFrame:
+    """The trace's learned decisions behind a vehicle (not a stop line)."""
+    return trace[(trace["control"] == "learned") & (trace["leader"] != "")
+                 & ~trace["leader"].str.startswith(STOP_LINE_PREFIX)]
+
+
 def _fcd_chord_check(out: Path, trace: pd.DataFrame, length_m: float = 5.0) -> int:
     """Learned decisions whose leader's back, from the FCD positions, lies farther from the
     follower's front than the gap the policy was given (a chord is never longer than the
@@ -323,8 +328,7 @@ def _fcd_chord_check(out: Path, trace: pd.DataFrame, length_m: float = 5.0) -> i
     fcd = pd.read_parquet(out / "fcd.parquet")
     pos = fcd.set_index(["timestep_time", "vehicle_id"])[["vehicle_x", "vehicle_y",
                                                           "vehicle_angle"]]
-    rows = trace[(trace["control"] == "learned") & (trace["leader"] != "")
-                 & ~trace["leader"].str.startswith(STOP_LINE_PREFIX)]
+    rows = _learned_behind_cars(trace)
     me = pos.loc[list(zip(rows["time_s"], rows["vehicle"], strict=True))].to_numpy()
     lead = pos.loc[list(zip(rows["time_s"], rows["leader"], strict=True))].to_numpy()
     angle = np.radians(lead[:, 2].astype(float))  # SUMO: clockwise from north
@@ -340,8 +344,7 @@ def _leaders_with_back_in_junction(out: Path, trace: pd.DataFrame,
     whose back is still inside it (the leader's FCD position on its lane under its length):
     getLeader maps that back into the driver's lane, and says -1 side by side."""
     fcd = pd.read_parquet(out / "fcd.parquet").set_index(["timestep_time", "vehicle_id"])
-    rows = trace[(trace["control"] == "learned") & (trace["leader"] != "")
-                 & ~trace["leader"].str.startswith(STOP_LINE_PREFIX)]
+    rows = _learned_behind_cars(trace)
     lead = fcd.loc[list(zip(rows["time_s"], rows["leader"], strict=True))]
     past = ~lead["vehicle_lane"].str.startswith(":").to_numpy()
     back_inside = lead["vehicle_pos"].to_numpy() < length_m

@@ -544,16 +544,17 @@ class LearnedDriverController:
         near = (leader != "") & (internal | (to_lane_end_m <= self.config.lookahead_m))
         for i in np.flatnonzero(near):
             lead_lane, mine = v.getLaneID(leader[i]), lanes["lane"][code[i]]
-            if lead_lane == mine:
+            on_junction = lead_lane.startswith(":")
+            # a leader wholly on a lane of its own needs no path (the common case)
+            if lead_lane == mine or not on_junction and \
+                    v.getLanePosition(leader[i]) >= v.getLength(leader[i]):
                 continue
             path = set(self._path(mine)) if internal[i] else set()
             for link in v.getNextLinks(ids[i]):
                 if link[4]:
                     path.update(self._path(link[4]))
-            if lead_lane.startswith(":"):
-                out[i] = lead_lane not in path
-            elif v.getLanePosition(leader[i]) < v.getLength(leader[i]):
-                out[i] = self._merges_into(path, lead_lane)
+            out[i] = lead_lane not in path if on_junction else \
+                self._merges_into(path, lead_lane)
         return out
 
     def _merges_into(self, path: set, lane: str) -> bool:

@@ -13,9 +13,9 @@ def read_csv(source, **options):
     """``pyarrow.csv.read_csv`` with pyarrow's own signal handling off, so that SIGINT and
     SIGTERM reach the process's handler whole. With it on, pyarrow catches a signal during
     the read to cancel it; a run's handler records a request to stop and still wants the
-    rows, and pyarrow lost about 2 % of such signals altogether (6 of 300 threaded reads
-    here). pyarrow has no getter for the setting, so it is set back to pyarrow's default
-    (on) after the read."""
+    rows, and pyarrow lost some of those signals altogether (6 to 38 of 300 threaded reads
+    here, the machine busy). pyarrow has no getter for the setting, so it is set back to
+    pyarrow's default (on) after the read."""
     import pyarrow as pa
     import pyarrow.csv as pc
 
