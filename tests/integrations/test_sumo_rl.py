@@ -79,13 +79,15 @@ def test_cologne1_single_agent_two_episodes(policy):
 
 @pytest.mark.sumo
 @pytest.mark.slow
-def test_a_vehicle_handed_back_too_near_its_collision_gap_stays_with_sumo():
-    """cologne1 at 7:00, every vehicle learned, fixed time: SUMO brakes a follower to just
-    beyond its minGap (the sumo-rl study's one collision before ``too_close``: 3 mm after a
-    cut-in, seed 9), and no learned command could stop it in time. The drivers are
-    policies/atd3_distilled.pt's; with the current code the episode of seed 1 meets that
-    situation (seed 9's, since a leader past a merge is SUMO's, no longer does, nor does the
-    default's seed 0, 1 or 9)."""
+def test_every_vehicle_learned_on_cologne1_keeps_the_collision_rule():
+    """cologne1 at 7:00, every vehicle learned, fixed time, through sumo-rl: no collision, no
+    teleport. The sumo-rl study's one collision before ``too_close`` was here: SUMO braked a
+    follower to 3 mm beyond its minGap after a cut-in, and no learned command could stop it
+    in time. The drivers are policies/atd3_distilled.pt's, whose episode of seed 1 meets
+    that situation with the current code (1 vehicle-step ``too_close``); whether a chaotic
+    episode meets it changes with the code and the driver, so the rule itself is tested
+    deterministically on a cut-in built for it
+    (``tests/sumo/test_sumo_junctions.py::test_a_cut_in_nearer_than_a_commanded_stop_is_left_to_sumo``)."""
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.shipped import POLICY_PATH
 
@@ -104,7 +106,6 @@ def test_a_vehicle_handed_back_too_near_its_collision_gap_stays_with_sumo():
         env.close()
     summary = env.learned_episodes[-1].summary
     assert summary["collisions"] == 0 and summary["faults"]["teleports"] == 0
-    assert summary["handovers_to_sumo_vehicle_steps"]["too_close"] >= 1
 
 
 @pytest.mark.sumo

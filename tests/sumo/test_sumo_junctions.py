@@ -51,6 +51,8 @@ NETWORKS = {
                  <edge id="r_m" from="r" to="m" priority="1" speed="13.9"/>
                  <edge id="m_e" from="m" to="e" priority="2" speed="13.9"/></edges>"""),
 }
+TWO_LANES = ("""<nodes><node id="a" x="0" y="0"/><node id="b" x="300" y="0"/></nodes>""",
+             """<edges><edge id="ab" from="a" to="b" numLanes="2" speed="13.9"/></edges>""")
 LANE_DROP = ("""<nodes><node id="a" x="0" y="0"/><node id="d" x="600" y="0"/>
                 <node id="e" x="1000" y="0"/></nodes>""",
              """<edges><edge id="a_d" from="a" to="d" numLanes="2" speed="13.9"/>
@@ -133,6 +135,7 @@ def nets(tmp_path_factory) -> Path:
         _build(d, name, nodes, edges)
     _build(d, "roundabout", *_roundabout())
     _build(d, "lane_drop", *LANE_DROP)
+    _build(d, "two_lanes", *TWO_LANES)
     (d / "signal.add.xml").write_text(TLS)
     return d
 
@@ -296,6 +299,77 @@ def test_learned_drivers_keep_sumos_collision_rule_at_a_queue_tail(nets, tmp_pat
     assert len(behind_cars) > 1000 and behind_cars["gap_m"].min() >= gap_m
     assert summary["interventions_vehicle_steps"]["collision_gap"] > 0
     assert summary["signals"]["red_entries"] == 0 and _control_share(summary) >= 0.5
+
+
+CUT_IN_SPEED_MPS, CUT_IN_EXCESS_M = 0.3, 0.012
+"""The follower's speed and the cut-in's gap beyond the collision gap (minGap 2.5 m): a
+commanded stop still covers 0.3 * 0.1 / 2 = 15 mm under the ballistic update, SUMO's
+Krauss stops within 12 mm at 3.75 m/s²."""
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("ballistic", [True, False], ids=["ballistic", "euler"])
+def test_a_cut_in_nearer_than_a_commanded_stop_is_left_to_sumo(nets, tmp_path, ballistic):
+    """A standing car changes lanes (TraCI changeLane, lane-change mode 0: regardless of
+    others) in front of a learned follower at 0.3 m/s, 12 mm beyond SUMO's collision gap.
+    Under the ballistic update no commanded speed keeps that gap, so the controller leaves
+    the step to SUMO (``too_close``) and SUMO stops the follower short of it: no collision.
+    (With ``can_keep_gap`` always true the learned command collides here: checked.) Under
+    Euler's a stop at the step's end covers nothing: the learned driver keeps it."""
+    import libsumo
+
+    from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
+
+    v, start_m = CUT_IN_SPEED_MPS, 20.0
+    # where the standing car's back is: 2.5 m + CUT_IN_EXCESS_M ahead of the follower's
+    # front 10 s after it departs at v from start_m (cars 5 m long)
+    cut_back_m = start_m + v * 10.0 + 2.5 + CUT_IN_EXCESS_M
+    slow = CAR.replace('sigma="0.5"', 'sigma="0"')  # no dawdling: exact positions
+    vtypes = (slow + slow.replace('id="car"', f'id="learned" maxSpeed="{v}"')
+              + slow.replace('id="car"', 'id="lead" maxSpeed="3"'))
+    vehicles = [("f", "learned", 0, start_m, v), ("l", "lead", 0, start_m + 30, 3.0),
+                ("c", "car", 1, cut_back_m + 5, 0.0)]
+    routes = (f'<routes>{vtypes}<route id="r" edges="ab"/>' + "".join(
+        f'<vehicle id="{i}" type="{t}" route="r" depart="0" departLane="{lane}" '
+        f'departPos="{x}" departSpeed="{speed}"/>' for i, t, lane, x, speed in vehicles)
+        + "</routes>")
+    cfg = _config(nets, "two_lanes", routes, end_s=20, ballistic=ballistic, collision="",
+                  cfg_name=f"cut_in_{ballistic}.sumocfg",
+                  route_file=f"cut_in_{ballistic}.rou.xml")
+    libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "true"])
+    try:
+        drivers = LearnedDrivers(_policy(), vtypes=["learned"], seed=0)
+        cut_s = None
+        while libsumo.simulation.getTime() < 14.0 - 1e-9:
+            on_road = libsumo.vehicle.getIDList()
+            if "c" in on_road:
+                libsumo.vehicle.setSpeed("c", 0.0)
+                libsumo.vehicle.setLaneChangeMode("c", 0)
+            if cut_s is None and {"c", "f"} <= set(on_road):
+                # the change lands at the end of the next step, after the follower's move
+                # (a state is labelled with the time before its step, as in SUMO's FCD)
+                reach = libsumo.vehicle.getLanePosition("f") + v * 0.1
+                if reach > cut_back_m - 2.5 - CUT_IN_EXCESS_M - 1e-3:
+                    libsumo.vehicle.changeLane("c", 0, 5.0)
+                    cut_s = libsumo.simulation.getTime()
+            libsumo.simulationStep()
+            drivers.step()
+        trace, summary = drivers.traces(), drivers.summary()
+        drivers.close()
+    finally:
+        libsumo.close()
+    follower = trace[trace["vehicle"] == "f"].set_index("time_s")
+    at_cut = follower.loc[follower.index[np.isclose(follower.index, cut_s)][0]]
+    assert at_cut["leader"] == "c" and at_cut["speed_mps"] == pytest.approx(v)
+    assert at_cut["gap_m"] == pytest.approx(2.5 + CUT_IN_EXCESS_M, abs=1e-4)
+    # before it the follower drove itself behind the car pulling away
+    before = follower[(follower.index > 2) & (follower.index < cut_s - 0.05)]
+    assert (before["control"] == "learned").all() and (before["leader"] == "l").all()
+    assert summary["collisions"] == 0 and summary["faults"]["teleports"] == 0
+    assert summary["handovers_to_sumo_vehicle_steps"]["too_close"] == (1 if ballistic else 0)
+    assert at_cut["reason"] == ("too_close" if ballistic else "collision_gap")
+    after = follower[follower.index > cut_s + 0.05]
+    assert after["gap_m"].min() >= 2.5 and after["speed_mps"].iloc[-1] == 0.0
 
 
 @pytest.mark.sumo
