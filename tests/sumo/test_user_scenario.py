@@ -388,6 +388,31 @@ def drive_ramps(sumo, cfg, policy, label=None):
     return drivers.traces(), subscribed
 
 
+@pytest.mark.sumo
+def test_api_object_alive_at_exit_removes_its_traces_quietly(ramps, policy_path):
+    """A script that ends with its LearnedDrivers still referenced (here from a module
+    cleared after atd3_sumo's, as a library's callback list would hold it) removes the
+    folder its traces were written to, without an error at the interpreter's exit."""
+    script = ("import json, libsumo\n"
+              "from atd3_sumo import load_policy\n"
+              "from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers\n"
+              f"libsumo.start(['sumo', '-c', {str(ramps)!r}, '--end', '5', "
+              "'--no-step-log', 'true'])\n"
+              f"drivers = LearnedDrivers(load_policy({str(policy_path)!r}), vtypes=['car'])\n"
+              "for _ in range(50):\n"
+              "    libsumo.simulationStep()\n"
+              "    drivers.step()\n"
+              "print(drivers.close().parent)\n"
+              "libsumo.close()\n"
+              "json.kept = drivers\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr[-3000:]
+    folder = Path(done.stdout.strip().splitlines()[-1])
+    assert folder.name.startswith("atd3-traces-") and not folder.exists()
+    assert "Exception ignored" not in done.stderr, done.stderr[-3000:]
+
+
 def _drive_in_a_fresh_process(handle: str, ramps, policy_path, out: Path) -> dict:
     """:func:`drive_ramps` through ``handle`` ('libsumo', 'traci', 'connection' or
     'libsumo_as_traci') in an interpreter of its own; its traces are written to ``out``,

@@ -21,7 +21,8 @@ Learned drivers are chosen at departure
 the fail-safes and the hand-over to SUMO. :meth:`LearnedDrivers.step` runs the controller
 (:mod:`atd3_sumo.sumo.control.controller`) and streams one trace row per learned vehicle
 (:mod:`atd3_sumo.sumo.outputs.traces`): to ``traces_dir`` if given (made if missing), else
-to a temporary folder; :meth:`LearnedDrivers.traces` reads every row so far, mid-run too.
+to a temporary folder, removed with the object (at the latest when Python exits);
+:meth:`LearnedDrivers.traces` reads every row so far, mid-run too.
 
 Created mid-run, it takes over the selected vehicles already on the road (at its first
 :meth:`~LearnedDrivers.step`). SUMO may make any number of steps between two calls: the
@@ -42,6 +43,7 @@ import math
 import shutil
 import tempfile
 import warnings
+import weakref
 from collections import Counter
 from pathlib import Path
 
@@ -151,10 +153,11 @@ class LearnedDrivers:
                 "+ v(t+dt))/2·dt): gaps drift by up to a·dt²/2 per step from what the policy "
                 'learned; add <step-method.ballistic value="true"/> to the <processing> '
                 "section of the configuration to match it", stacklevel=2)
-        self._own_dir = None
         if traces_dir is None:
-            self._own_dir = Path(tempfile.mkdtemp(prefix="atd3-traces-"))
-            traces_dir = self._own_dir
+            traces_dir = Path(tempfile.mkdtemp(prefix="atd3-traces-"))
+            # removed with this object, or at the interpreter's exit before modules are
+            # torn down (a __del__ then may find shutil gone and leave the folder)
+            weakref.finalize(self, shutil.rmtree, traces_dir, ignore_errors=True)
         Path(traces_dir).mkdir(parents=True, exist_ok=True)
         self.writer = TraceWriter(Path(traces_dir) / "traces", policy.history_steps, csv,
                                   block_steps)
@@ -340,10 +343,6 @@ class LearnedDrivers:
             "trace_rows": self.writer.table.rows,
             "step_method": self.step_method,
         }
-
-    def __del__(self):
-        if getattr(self, "_own_dir", None) is not None:
-            shutil.rmtree(self._own_dir, ignore_errors=True)
 
 
 def _option_files(sumo, option: str) -> list[Path]:
