@@ -83,11 +83,11 @@ def test_every_vehicle_learned_on_cologne1_keeps_the_collision_rule():
     """cologne1 at 7:00, every vehicle learned, fixed time, through sumo-rl: no collision, no
     teleport. The sumo-rl study's one collision before ``too_close`` was here: SUMO braked a
     follower to 3 mm beyond its minGap after a cut-in, and no learned command could stop it
-    in time. The drivers are policies/atd3_distilled.pt's, whose episode of seed 1 meets
-    that situation with the current code (1 vehicle-step ``too_close``); whether a chaotic
-    episode meets it changes with the code and the driver, so the rule itself is tested
-    deterministically on a cut-in built for it
-    (``tests/sumo/test_sumo_junctions.py::test_a_cut_in_nearer_than_a_commanded_stop_is_left_to_sumo``)."""
+    in time. The drivers are policies/atd3_distilled.pt's, whose episode of seed 1 met that
+    situation when this test was written (1 vehicle-step ``too_close``, not asserted: whether
+    a chaotic episode meets it changes with the code and the driver); the rule itself is
+    tested on a cut-in built for it
+    (``tests/sumo/test_sumo_junctions.py::test_a_cut_in_at_the_collision_gap_is_sumos_where_no_command_keeps_it``)."""
     from atd3_sumo.policy_file import load_policy
     from atd3_sumo.shipped import POLICY_PATH
 

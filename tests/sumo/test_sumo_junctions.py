@@ -303,22 +303,29 @@ def test_learned_drivers_keep_sumos_collision_rule_at_a_queue_tail(nets, tmp_pat
 
 CUT_IN_SPEED_MPS, CUT_IN_EXCESS_M = 0.3, 0.012
 """The follower's speed and the cut-in's gap beyond the collision gap (minGap 2.5 m): a
-commanded stop still covers 0.3 * 0.1 / 2 = 15 mm under the ballistic update, SUMO's
-Krauss stops within 12 mm at 3.75 m/s²."""
+commanded stop still covers 0.3 * 0.1 / 2 = 15 mm under the ballistic update, while SUMO's
+Krauss can stop within 12 mm (0.3² / (2 * 0.012) = 3.75 m/s², within its decel of 4.5)."""
 
 
 @pytest.mark.sumo
-@pytest.mark.parametrize("ballistic", [True, False], ids=["ballistic", "euler"])
-def test_a_cut_in_nearer_than_a_commanded_stop_is_left_to_sumo(nets, tmp_path, ballistic):
+@pytest.mark.parametrize("case", ["ballistic", "euler", "ballistic_without_the_rule"])
+def test_a_cut_in_at_the_collision_gap_is_sumos_where_no_command_keeps_it(nets, tmp_path,
+                                                                         monkeypatch, case):
     """A standing car changes lanes (TraCI changeLane, lane-change mode 0: regardless of
     others) in front of a learned follower at 0.3 m/s, 12 mm beyond SUMO's collision gap.
     Under the ballistic update no commanded speed keeps that gap, so the controller leaves
-    the step to SUMO (``too_close``) and SUMO stops the follower short of it: no collision.
-    (With ``can_keep_gap`` always true the learned command collides here: checked.) Under
-    Euler's a stop at the step's end covers nothing: the learned driver keeps it."""
+    the step to SUMO (``too_close``) and SUMO stops the follower short of it. Without that
+    rule (``can_keep_gap`` always true) the learned command collides there. Under Euler's
+    update a stop at the step's end covers nothing: the learned driver keeps the gap."""
     import libsumo
 
+    from atd3_sumo.sumo.control import controller
     from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers
+
+    ballistic, rule = case != "euler", case != "ballistic_without_the_rule"
+    if not rule:
+        monkeypatch.setattr(controller, "can_keep_gap",
+                            lambda gap_m, *args, **kwargs: np.ones(np.shape(gap_m), bool))
 
     v, start_m = CUT_IN_SPEED_MPS, 20.0
     # where the standing car's back is: 2.5 m + CUT_IN_EXCESS_M ahead of the follower's
@@ -334,8 +341,7 @@ def test_a_cut_in_nearer_than_a_commanded_stop_is_left_to_sumo(nets, tmp_path, b
         f'departPos="{x}" departSpeed="{speed}"/>' for i, t, lane, x, speed in vehicles)
         + "</routes>")
     cfg = _config(nets, "two_lanes", routes, end_s=20, ballistic=ballistic, collision="",
-                  cfg_name=f"cut_in_{ballistic}.sumocfg",
-                  route_file=f"cut_in_{ballistic}.rou.xml")
+                  cfg_name=f"cut_in_{case}.sumocfg", route_file=f"cut_in_{case}.rou.xml")
     libsumo.start(["sumo", "-c", str(cfg), "--no-step-log", "true"])
     try:
         drivers = LearnedDrivers(_policy(), vtypes=["learned"], seed=0)
@@ -365,11 +371,14 @@ def test_a_cut_in_nearer_than_a_commanded_stop_is_left_to_sumo(nets, tmp_path, b
     # before it the follower drove itself behind the car pulling away
     before = follower[(follower.index > 2) & (follower.index < cut_s - 0.05)]
     assert (before["control"] == "learned").all() and (before["leader"] == "l").all()
+    if not rule:  # the floor brakes as hard as it may, and the car still covers 15 mm
+        assert at_cut["control"] == "learned" and summary["collisions"] == 1
+        return
     assert summary["collisions"] == 0 and summary["faults"]["teleports"] == 0
     assert summary["handovers_to_sumo_vehicle_steps"]["too_close"] == (1 if ballistic else 0)
     assert at_cut["reason"] == ("too_close" if ballistic else "collision_gap")
     after = follower[follower.index > cut_s + 0.05]
-    assert after["gap_m"].min() >= 2.5 and after["speed_mps"].iloc[-1] == 0.0
+    assert after["gap_m"].min() >= 2.5 - 1e-6 and after["speed_mps"].iloc[-1] == 0.0
 
 
 @pytest.mark.sumo

@@ -392,7 +392,8 @@ def drive_ramps(sumo, cfg, policy, label=None):
 def test_api_object_alive_at_exit_removes_its_traces_quietly(ramps, policy_path):
     """A script that ends with its LearnedDrivers still referenced (here from a module
     cleared after atd3_sumo's, as a library's callback list would hold it) removes the
-    folder its traces were written to, without an error at the interpreter's exit."""
+    folder its traces were written to, without an error at the interpreter's exit. (Which
+    module CPython tears down first is its own; on 3.11 a __del__ found shutil gone here.)"""
     script = ("import json, libsumo\n"
               "from atd3_sumo import load_policy\n"
               "from atd3_sumo.sumo.control.learned_drivers import LearnedDrivers\n"
