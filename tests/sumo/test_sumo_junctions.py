@@ -325,17 +325,17 @@ def test_a_cut_in_at_the_collision_gap_is_sumos_where_no_command_keeps_it(nets, 
     ballistic, rule = case != "euler", case != "ballistic_without_the_rule"
     if not rule:
         monkeypatch.setattr(controller, "can_keep_gap",
-                            lambda gap_m, *args, **kwargs: np.ones(np.shape(gap_m), bool))
+                            lambda gap, *args, **kwargs: np.ones(np.shape(gap), bool))
 
-    v, start_m = CUT_IN_SPEED_MPS, 20.0
-    # where the standing car's back is: 2.5 m + CUT_IN_EXCESS_M ahead of the follower's
-    # front 10 s after it departs at v from start_m (cars 5 m long)
-    cut_back_m = start_m + v * 10.0 + 2.5 + CUT_IN_EXCESS_M
+    v, start_m, gap_m = CUT_IN_SPEED_MPS, 20.0, 2.5 + CUT_IN_EXCESS_M
+    # the cut-in lands when the follower's front reaches front_m, 10 s after it departs at v
+    # from start_m; the standing car's back is then gap_m ahead (cars 5 m long)
+    front_m = start_m + v * 10.0
     slow = CAR.replace('sigma="0.5"', 'sigma="0"')  # no dawdling: exact positions
     vtypes = (slow + slow.replace('id="car"', f'id="learned" maxSpeed="{v}"')
               + slow.replace('id="car"', 'id="lead" maxSpeed="3"'))
     vehicles = [("f", "learned", 0, start_m, v), ("l", "lead", 0, start_m + 30, 3.0),
-                ("c", "car", 1, cut_back_m + 5, 0.0)]
+                ("c", "car", 1, front_m + gap_m + 5, 0.0)]
     routes = (f'<routes>{vtypes}<route id="r" edges="ab"/>' + "".join(
         f'<vehicle id="{i}" type="{t}" route="r" depart="0" departLane="{lane}" '
         f'departPos="{x}" departSpeed="{speed}"/>' for i, t, lane, x, speed in vehicles)
@@ -354,8 +354,7 @@ def test_a_cut_in_at_the_collision_gap_is_sumos_where_no_command_keeps_it(nets, 
             if cut_s is None and {"c", "f"} <= set(on_road):
                 # the change lands at the end of the next step, after the follower's move
                 # (a state is labelled with the time before its step, as in SUMO's FCD)
-                reach = libsumo.vehicle.getLanePosition("f") + v * 0.1
-                if reach > cut_back_m - 2.5 - CUT_IN_EXCESS_M - 1e-3:
+                if libsumo.vehicle.getLanePosition("f") + v * 0.1 > front_m - 1e-3:
                     libsumo.vehicle.changeLane("c", 0, 5.0)
                     cut_s = libsumo.simulation.getTime()
             libsumo.simulationStep()
@@ -367,7 +366,7 @@ def test_a_cut_in_at_the_collision_gap_is_sumos_where_no_command_keeps_it(nets, 
     follower = trace[trace["vehicle"] == "f"].set_index("time_s")
     at_cut = follower.loc[follower.index[np.isclose(follower.index, cut_s)][0]]
     assert at_cut["leader"] == "c" and at_cut["speed_mps"] == pytest.approx(v)
-    assert at_cut["gap_m"] == pytest.approx(2.5 + CUT_IN_EXCESS_M, abs=1e-4)
+    assert at_cut["gap_m"] == pytest.approx(gap_m, abs=1e-4)
     # before it the follower drove itself behind the car pulling away
     before = follower[(follower.index > 2) & (follower.index < cut_s - 0.05)]
     assert (before["control"] == "learned").all() and (before["leader"] == "l").all()
